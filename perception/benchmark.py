@@ -53,7 +53,13 @@ from perception.benchmark_peers import (  # noqa: F401 - re-exported for callers
 )
 from perception.cloud import PointCloud
 from perception.metrics import ERROR_KEYS, stair_errors
-from perception.pipeline import PerceptionConfig, SegmenterChoice, robust_outline, segmenter_for
+from perception.pipeline import (
+    PerceptionConfig,
+    SegmenterChoice,
+    register_on_soles,
+    robust_outline,
+    segmenter_for,
+)
 from perception.planes import get_segmenter
 from perception.planes.base import Segmentation
 from perception.segmentation_metrics import hoover_scores
@@ -201,7 +207,11 @@ def evaluate_frames(
         :data:`perception.metrics.ERROR_KEYS` (``[mean, std]`` or None) and
         ``width_cm_observable`` (over the treads whose both ends were in view),
         ``steps_found``, ``steps_visible``, ``false_steps``, ``width_unobservable`` (matched
-        treads with an end out of view) and ``frames_with_model``.
+        treads with an end out of view) and ``frames_with_model``; with sole poses in the
+        frames' ``extra["T_world_soles"]``, also ``registered``: the same error rows and
+        step counts (plus ``frames``, those with a model) after the support-plane
+        registration :func:`perception.pipeline.perceive` applies in the mission
+        (:func:`perception.pipeline.register_on_soles`; single scan, no earlier model).
     """
     if repeats < 1:
         raise ConfigError("--repeats", repeats, ">= 1")
@@ -222,6 +232,8 @@ def evaluate_frames(
     counts["frames_with_model"] = 0
     counts["width_unobservable"] = 0
     errors = {k: [] for k in (*ERROR_KEYS, "width_cm_observable")}
+    registered = {k: [] for k in (*ERROR_KEYS, "width_cm_observable")}
+    registered_counts = dict.fromkeys(("steps_found", "false_steps", "frames"), 0)
     first_call_ms = None
     if frames:  # untimed warm-up: imports, compiled kernels (numba's cache) load here
         w0 = time.perf_counter()
@@ -257,6 +269,37 @@ def evaluate_frames(
                 model = None
             stairs_ms.append((time.perf_counter() - t0) * 1e3)
             stairs_cpu.append((time.process_time() - c0) * 1e3)
+        if "T_world_soles" in frame.extra:
+            reg = register_on_soles(
+                planes,
+                frame.extra["T_world_soles"],
+                viewpoint=viewpoint,
+                floor_height=stairs.floor_height,
+                config=(perception or PerceptionConfig()).registration,
+            )
+            reg_planes = [reg.apply_plane(p) for p in planes]
+            try:
+                reg_model = reconstruct(
+                    reg_planes,
+                    stairs,
+                    viewpoint=None if viewpoint is None else reg.apply_points(viewpoint),
+                    source=f"{sensor}/{method}",
+                )
+            except PerceptionError:
+                reg_model = None
+            if reg_model is not None:
+                err = stair_errors(
+                    reg_model,
+                    frame.truth,
+                    visible=visible,
+                    planes=[reg.apply_plane(p) for p in seg.planes],
+                    points=reg.apply_points(cloud.points),
+                )
+                registered_counts["frames"] += 1
+                for k in ("steps_found", "false_steps"):
+                    registered_counts[k] += err[k]
+                for k in registered:
+                    registered[k].append(err[k])
         if model is None:
             continue
         counts["frames_with_model"] += 1
@@ -274,6 +317,8 @@ def evaluate_frames(
     out["stairs_cpu_median_ms"] = round(float(np.median(stairs_cpu)), 3)
     out.update(counts)
     out.update({k: _pool(v) for k, v in errors.items()})
+    if registered_counts["frames"]:
+        out["registered"] = {**registered_counts, **{k: _pool(v) for k, v in registered.items()}}
     return out
 
 

@@ -283,15 +283,14 @@ def perceive(
     if outline_quantile > 0:
         planes = [robust_outline(p, cloud.points, outline_quantile) for p in planes]
     if T_world_soles is not None:
-        soles = np.asarray(T_world_soles, float).reshape(-1, 4, 4)
-        refs = [float(np.mean(soles[:, 2, 3]))]
-        floor = (stairs or StairConfig()).floor_height
-        if floor is not None:
-            refs.append(floor)
-        if reference is not None:
-            refs.extend(t.height for t in reference.surfaces)
-        pivot = viewpoint if viewpoint is not None else soles[:, :3, 3].mean(axis=0)
-        reg = register(planes, pivot=pivot, reference_heights=np.array(refs), config=registration)
+        reg = register_on_soles(
+            planes,
+            T_world_soles,
+            viewpoint=viewpoint,
+            floor_height=(stairs or StairConfig()).floor_height,
+            reference=reference,
+            config=registration,
+        )
         planes = [reg.apply_plane(p) for p in planes]
         if viewpoint is not None:
             viewpoint = reg.apply_points(viewpoint)
@@ -311,6 +310,39 @@ def perceive(
         num_points=n,
         registration=reg,
     )
+
+
+def register_on_soles(
+    planes: list[Plane],
+    T_world_soles: np.ndarray,
+    *,
+    viewpoint: np.ndarray | None,
+    floor_height: float | None,
+    reference: StairModel | None = None,
+    config: RegistrationConfig | None = None,
+) -> Registration:
+    """The support-plane registration of a scan's planes (:func:`perception.registration.register`).
+
+    Known levels: the soles' mean height, the floor height (when known) and the surface
+    heights of ``reference``; the rotation pivots about the sensor (``viewpoint``), or
+    about the soles' centre when the cloud has no sensor origins.
+
+    Args:
+        planes: Segmented planes (world frame).
+        T_world_soles: Sole poses from the robot's kinematics (K, 4, 4) [m].
+        viewpoint: Mean sensor position [m], (3,), or None.
+        floor_height: Height of the level the run started on [m], or None.
+        reference: The model fused from earlier scans, or None.
+        config: Registration thresholds (defaults when None).
+    """
+    soles = np.asarray(T_world_soles, float).reshape(-1, 4, 4)
+    refs = [float(np.mean(soles[:, 2, 3]))]
+    if floor_height is not None:
+        refs.append(floor_height)
+    if reference is not None:
+        refs.extend(t.height for t in reference.surfaces)
+    pivot = viewpoint if viewpoint is not None else soles[:, :3, 3].mean(axis=0)
+    return register(planes, pivot=pivot, reference_heights=np.array(refs), config=config)
 
 
 _HORIZONTAL_COS = 0.978  # cos(12 deg): planes this close to level get robust outlines.

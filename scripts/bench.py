@@ -132,6 +132,8 @@ def run_perception(args) -> dict:
                 sensor if method in pb.PEERS else f"{sensor}/{method}"
             ] = r
             _say(_line(f"{sensor}/{method}", r))
+            if "registered" in r:
+                _say(_line("  registered on the soles", {**r, **r["registered"]}))
     ppe_out = {}
     for name in ppe:
         cloud, labels = _ppe_cloud(name)

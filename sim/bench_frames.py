@@ -143,6 +143,8 @@ def _scan(world, controller, config, rig, rng, name: str) -> LabelledFrame:
         clouds={"lidar": lidar_scan.clouds["lidar"], "stereo": s.clouds["stereo"]},
         labels={"lidar": _lidar_labels(lidar_scan.sweep, faces), "stereo": stereo_labels},
         truth=world.stair_model,
+        # Sole poses from the robot's kinematics, for the registered rows (as the mission).
+        extra={"T_world_soles": np.stack([world.T_world_foot(s) for s in ("left", "right")])},
     )
 
 

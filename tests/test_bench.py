@@ -122,6 +122,10 @@ def test_bench_perception_cli_one_small_frame(tmp_path):
     # scan-line grouping on the lidar finds a model with cm-level heights
     h = r["results"]["lidar/scanline"]["height_cm"]
     assert h is not None and h[0] < 3.0, h  # 3 cm: 10x the paper's 0.42 cm mean
+    # ...and again after the mission's sole-based registration (frames carry the soles)
+    reg = r["results"]["lidar/scanline"]["registered"]
+    assert reg["frames"] == 1 and reg["steps_found"] >= 1, reg
+    assert reg["height_cm"] is not None and reg["height_cm"][0] < 3.0, reg
     assert set(r["peers"]) == set(PEERS)
     for name, p in r["peers"].items():
         if "skipped" not in p:
