@@ -18,9 +18,10 @@ are kept and widened to the earlier outline's extent); an inconsistent re-sighti
 clearly smaller than the earlier one (a fragment at the edge of the view) does not replace
 it either. And (regular going, ours) once a few treads are fused, a sighting whose depth is
 far off their median, or (position consistency, ours) whose centre does not sit one median
-going from the fused treads one rise below and above it, loses against a plausible sighting
-of the same step: one scan corrupted by outliers or a pose error cannot replace a tread
-that fits its neighbours. The landing comes
+going from the fused treads one rise below and above it (the rule of
+:func:`perception.tread_pairs.centre_fits`, shared with the mission's trust checks), loses
+against a plausible sighting of the same step: one scan corrupted by outliers or a pose
+error cannot replace a tread that fits its neighbours. The landing comes
 from the newest scan that recognised it; a later scan that sees only the front part of the
 landing (so calls it a tread) does not demote it, unless that scan sees a step or a landing
 above it (then the earlier "landing" was the top tread of a partial view). Finally (shared edges,
@@ -41,6 +42,8 @@ import numpy as np
 
 from models.errors import ConfigError
 from models.geometry import StairModel, Tread
+from perception.tread_pairs import centre_fits, containment, pair_offsets, wrap_angle
+from perception.tread_pairs import polygon_area as _area
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -80,7 +83,8 @@ class FusionConfig:
     shared edges (ours; see :func:`_complete_narrow`)."""
     neighbour_tolerance: float = 0.08
     """Position consistency (ours): once the fused model has ``min_regular_treads``
-    treads, a sighting whose centre is farther than this [m] (along or across the ascent)
+    treads, a sighting whose centre is farther than this [m] (along the ascent; across
+    it, this plus half the width difference: :func:`perception.tread_pairs.centre_fits`)
     from where the fused neighbours one rise below and above put it (their centres plus
     or minus the median centre-to-centre going) is implausible, like an irregular depth:
     between an implausible and a plausible sighting of one step the plausible one is kept
@@ -126,60 +130,11 @@ class FusionConfig:
             raise ConfigError("fusion.inconsistent_factor", self.inconsistent_factor, "in [0, 1]")
 
 
-def _wrap(angle: float) -> float:
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _area(poly: np.ndarray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
-
-
-def _clip(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
-    """Intersection of two convex xy polygons (Sutherland-Hodgman), (K, 2)."""
-    ccw = np.sum(clip[:, 0] * np.roll(clip[:, 1], -1) - np.roll(clip[:, 0], -1) * clip[:, 1])
-    if ccw < 0:
-        clip = clip[::-1]
-    out = [tuple(p) for p in subject]
-    for a, b in zip(clip, np.roll(clip, -1, axis=0), strict=True):
-        if not out:
-            break
-        ex, ey = b[0] - a[0], b[1] - a[1]
-
-        def side(p, a=a, ex=ex, ey=ey):
-            return ex * (p[1] - a[1]) - ey * (p[0] - a[0])
-
-        src, out = out, []
-        for i, p in enumerate(src):
-            q = src[i - 1]
-            sp, sq = side(p), side(q)
-            if sp >= 0:
-                if sq < 0:
-                    t = sq / (sq - sp)
-                    out.append((q[0] + t * (p[0] - q[0]), q[1] + t * (p[1] - q[1])))
-                out.append(p)
-            elif sq >= 0:
-                t = sq / (sq - sp)
-                out.append((q[0] + t * (p[0] - q[0]), q[1] + t * (p[1] - q[1])))
-    return np.array(out, float).reshape(-1, 2)
-
-
-def containment(a: Tread, b: Tread) -> float:
-    """Fraction of the smaller outline's area (xy) inside the other outline, in [0, 1]."""
-    pa, pb = np.asarray(a.polygon, float)[:, :2], np.asarray(b.polygon, float)[:, :2]
-    small = min(_area(pa), _area(pb))
-    if len(pa) < 3 or len(pb) < 3 or small <= 0:
-        return 0.0
-    inter = _clip(pa, pb)
-    return min(_area(inter) / small, 1.0) if len(inter) >= 3 else 0.0
-
-
 def consistent(old: Tread, new: Tread, config: FusionConfig | None = None) -> bool:
     """True when ``new`` re-observes ``old``: the same yaw, and either the same pose and
     size (a landing: the same pose) or one outline (a partial view) lying inside the other."""
     cfg = config if config is not None else FusionConfig()
-    if abs(_wrap(new.yaw - old.yaw)) > math.radians(cfg.yaw_tolerance_deg):
+    if abs(wrap_angle(new.yaw - old.yaw)) > math.radians(cfg.yaw_tolerance_deg):
         return False
     close = float(np.hypot(*(np.asarray(new.center)[:2] - np.asarray(old.center)[:2])))
     if close <= cfg.position_tolerance and (
@@ -290,24 +245,17 @@ def fuse(
     return _assemble(fused, new, scans=scans, cfg=cfg)
 
 
-def _pair_offsets(lower: Tread, upper: Tread) -> tuple[float, float]:
-    """Centre of ``upper`` from ``lower`` along / across the mean of their yaws [m]."""
-    psi = lower.yaw + _wrap(upper.yaw - lower.yaw) / 2
-    d = np.asarray(upper.center, float)[:2] - np.asarray(lower.center, float)[:2]
-    c, s = math.cos(psi), math.sin(psi)
-    return float(c * d[0] + s * d[1]), float(-s * d[0] + c * d[1])
-
-
 def _neighbour_fit(treads: tuple[Tread, ...], cfg: FusionConfig):
     """A test ``fits(t) -> bool`` of a sighting against the fused treads (ours).
 
     ``t`` fits when, for each fused tread one median rise below or above it (another
-    level than ``t``'s own), ``t``'s centre is within ``neighbour_tolerance`` [m] of the
-    position the median going puts it at, along the pair's mean ascent (see
-    :func:`_pair_offsets`) and, when ``t`` has about the median width (within
-    ``size_tolerance``; a partial view is off-centre by design), across it. None when
-    the test cannot be made (tolerance 0, fewer than two
-    consecutive pairs to take the going from).
+    level than ``t``'s own), the pair passes :func:`perception.tread_pairs.centre_fits`
+    with the median going and ``neighbour_tolerance`` [m]: ``t``'s centre within the
+    tolerance of where the median going puts it along the pair's mean ascent, and within
+    the tolerance plus half the pair's width difference across it (a partial view is
+    off-centre by up to half the width it misses; the mission's trust checks use the same
+    rule). None when the test cannot be made (tolerance 0, fewer than two consecutive
+    pairs to take the going from).
     """
     if cfg.neighbour_tolerance <= 0 or len(treads) < 3:
         return None
@@ -315,26 +263,22 @@ def _neighbour_fit(treads: tuple[Tread, ...], cfg: FusionConfig):
     rise = float(np.median(np.diff(heights)))
     tol_z = cfg.level_fraction * rise
     goings = [
-        _pair_offsets(a, b)[0]
+        pair_offsets(a, b)[0]
         for a, b in zip(treads[:-1], treads[1:], strict=True)
         if abs(b.height - a.height - rise) <= tol_z
     ]
     if len(goings) < 2 or rise <= 0:
         return None
     going = float(np.median(goings))
-    width = float(np.median([t.width for t in treads]))
     tol = cfg.neighbour_tolerance
 
     def fits(t: Tread) -> bool:
-        # A partial (narrower) view has its centre off the walking line by design: only
-        # full-width sightings are tested across the ascent.
-        full = abs(t.width - width) <= cfg.size_tolerance
         for o in treads:
             dz = o.height - t.height
             if abs(abs(dz) - rise) > tol_z:
                 continue
-            along, across = _pair_offsets(o, t) if dz < 0 else _pair_offsets(t, o)
-            if abs(along - going) > tol or (full and abs(across) > tol):
+            lower, upper = (o, t) if dz < 0 else (t, o)
+            if not centre_fits(lower, upper, going, tol):
                 return False
         return True
 

@@ -12,10 +12,11 @@ of :class:`sim.mission.MissionConfig` (``min_tread_confidence`` 0.7, ``width_tol
 0.08 m, ``max_overlap`` 0.35); the papers have no such rule (Oßwald et al. 2011 climb
 every reconstructed step).
 
-Geometry: for consecutive treads the chord between their centres (on the walking line)
-points along the mean of their yaws (exact for a circular walking line) and its length
-is the going on the walking line, so ``(along, across)`` of :func:`pair_offsets` is
-``(going, 0)`` on a regular flight, straight or spiral.
+Geometry: the centre check is :func:`perception.tread_pairs.centre_fits`, the rule the
+fusion uses too (``(along, across)`` of :func:`perception.tread_pairs.pair_offsets` is
+``(going, 0)`` on a regular flight, straight or spiral; across it a pair may be off by
+``position_tolerance`` plus half its width difference, since a partial view's centre is off
+the walking line by up to half the width it misses).
 """
 
 from __future__ import annotations
@@ -27,30 +28,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from models.geometry import StairModel, Tread
-from perception.fusion import containment
+from perception.tread_pairs import centre_fits, containment, pair_offsets
 
 if TYPE_CHECKING:
     from sim.mission import MissionConfig
-
-
-def _wrap(angle: float) -> float:
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def pair_offsets(lower: Tread, upper: Tread) -> tuple[float, float]:
-    """Centre of ``upper`` relative to ``lower`` in the pair's mean ascent direction.
-
-    Returns:
-        ``(along, across)`` [m]: along the mean of the two yaws (the chord of the walking
-        line: for a circular walking line the chord between two centres points along the
-        mean of their tangents) and to the left of it. For consecutive treads ``along`` is
-        the going on the walking line and ``across`` is 0.
-    """
-    psi = lower.yaw + _wrap(upper.yaw - lower.yaw) / 2
-    d = np.asarray(upper.center, float)[:2] - np.asarray(lower.center, float)[:2]
-    c, s = math.cos(psi), math.sin(psi)
-    return float(c * d[0] + s * d[1]), float(-s * d[0] + c * d[1])
 
 
 def _pair_problem(
@@ -58,8 +39,9 @@ def _pair_problem(
 ) -> tuple[str, str]:
     """Why the consecutive surfaces ``a`` (below) and ``b`` do not fit together.
 
-    ``b``'s centre must lie within ``position_tolerance`` of ``going`` along the pair's
-    mean ascent, and across it within ``position_tolerance`` plus half their width
+    ``b``'s centre must fit ``a``'s by :func:`perception.tread_pairs.centre_fits` with
+    ``going`` and ``position_tolerance``: within the tolerance of ``going`` along the
+    pair's mean ascent, and across it within the tolerance plus half their width
     difference (a partial view's centre is off the walking line by up to half the width
     it misses).
 
@@ -72,12 +54,8 @@ def _pair_problem(
     offset, overlap = None, ""
     if going is not None and config.position_tolerance > 0 and not (a.is_landing or b.is_landing):
         offset = ""
-        along, across = pair_offsets(a, b)
-        tol = config.position_tolerance
-        # A partial (narrower) view has its centre off the walking line by up to half
-        # the width it misses: allowed across on top of the tolerance.
-        cut = abs(a.width - b.width) / 2
-        if abs(along - going) > tol or abs(across) > tol + cut:
+        if not centre_fits(a, b, going, config.position_tolerance):
+            along, across = pair_offsets(a, b)
             offset = (
                 f"{names[1]} centre {along:.3f} m along and {across:+.3f} m across from "
                 f"{names[0]}'s, median going {going:.3f} m"

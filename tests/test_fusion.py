@@ -92,6 +92,62 @@ def test_displaced_sighting_does_not_replace_a_tread_that_fits(truth, shift):
     np.testing.assert_allclose(fused.treads[4].center, t.center + d3, atol=1e-12)
 
 
+def _partial(t, cut, shift):
+    """Tread ``t`` seen without ``cut`` [m] of its left end (its centre half the cut to the
+    right), then moved ``shift`` [m] across the ascent (to the left)."""
+    R = np.array([[np.cos(t.yaw), -np.sin(t.yaw)], [np.sin(t.yaw), np.cos(t.yaw)]])
+    p = np.asarray(t.polygon, float).copy()  # [f0, b0, b1, f1]: f1, b1 at the left end
+    for end, start in ((3, 0), (2, 1)):
+        p[end] = p[start] + (p[end] - p[start]) * (1 - cut / t.width)
+    d = np.array([*(R @ np.array([0.0, shift - cut / 2])), 0.0])
+    return dataclasses.replace(
+        t,
+        polygon=p + np.array([*(R @ [0.0, shift]), 0.0]),
+        center=t.center + d,
+        width=t.width - cut,
+    )
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.2, 0.3])
+def test_displaced_partial_sighting_loses_like_a_full_one(truth, shift):
+    """One centre rule for full and partial sightings (perception.tread_pairs.centre_fits):
+    a sighting 8 cm narrower (a partial view: its centre 4 cm off) is allowed 8 cm plus
+    half the 8 cm width difference across; moved 20 or 30 cm across it loses against the
+    fused tread (before, the across check was skipped for partial views and the displaced
+    sighting replaced the tread: 16-26 cm off). Narrow-tread completion and edge mending
+    are off, so that only the replacement rule acts."""
+    model = reconstruct(planes_for(truth))
+    t = model.treads[4]
+    moved = list(model.treads)
+    moved[4] = _partial(t, 0.08, shift)
+    new = dataclasses.replace(model, treads=tuple(moved))
+    fused = fuse(model, new, FusionConfig(edge_tolerance=0.0, complete_narrow=False))
+    # The fused tread keeps the old centre (to float precision): a partial view in place
+    # confirms it, a displaced one is implausible.
+    np.testing.assert_allclose(fused.treads[4].center, t.center, atol=1e-12)
+    # With position consistency off, the displaced sightings replace the tread.
+    off = FusionConfig(edge_tolerance=0.0, complete_narrow=False, neighbour_tolerance=0.0)
+    dist = np.linalg.norm(fuse(model, new, off).treads[4].center[:2] - t.center[:2])
+    if shift > 0:
+        assert dist > shift - 0.05, dist  # 4 cm of the move is the cut's half width
+
+
+def test_centre_fits_allows_half_the_width_difference_across(truth):
+    """The shared rule: along within the tolerance of the going; across within the
+    tolerance plus half the pair's width difference [m]."""
+    from perception.tread_pairs import across_allowance, centre_fits, pair_offsets
+
+    a, b = truth.treads[3], truth.treads[4]
+    going, _ = pair_offsets(a, b)
+    narrow = _partial(b, 0.12, 0.0)  # 6 cm off the walking line, allowed 8 + 6 cm
+    assert across_allowance(a, narrow, 0.08) == pytest.approx(0.14, abs=1e-9)
+    assert centre_fits(a, narrow, going, 0.08)
+    assert centre_fits(a, _partial(b, 0.12, -0.07), going, 0.08)  # 13 cm off
+    assert not centre_fits(a, _partial(b, 0.12, -0.09), going, 0.08)  # 15 cm off
+    assert not centre_fits(a, _partial(b, 0.0, 0.09), going, 0.08)  # full width, 9 cm
+    assert not centre_fits(a, b, going + 0.09, 0.08)  # along: no width allowance
+
+
 def test_partial_landing_view_does_not_demote_landing(truth):
     model = reconstruct(planes_for(truth))
     land = model.landing
