@@ -24,26 +24,11 @@ reached at that instant (read from ``data``), on a scratch ``MjData`` so the cal
 untouched except ``ctrl`` of the ``lidar_pitch`` actuator. A line is instantaneous (the
 0.1 s a real scan takes, during which the head turns by ~0.46 deg, is not modelled).
 
-Noise (:class:`LidarNoiseConfig`, each part off-able by setting it to zero), applied to the
-noise-free ranges in this order, all randomness from the caller's ``numpy.random.Generator``:
-
-1. mixed pixels: where two neighbouring beams of a line differ by more than
-   ``mixed_pixel_jump`` the farther one (whose footprint straddles the edge) returns, with
-   probability ``mixed_pixel_prob``, a range uniformly between foreground and background;
-2. Gaussian range noise with ``sigma(r) = max(range_sigma_near, range_sigma_rel * r)``;
-3. quantisation to ``quantum`` (1 mm);
-4. grazing dropouts: no return when the angle between the beam and the hit surface's normal
-   exceeds ``max_incidence_deg`` (the normal is ``mj_multiRay``'s ``normal`` output, filled
-   in the same call as the distances; MuJoCo >= 3.5);
-5. random dropouts with probability ``dropout_prob``;
-6. outliers: with probability ``outlier_prob`` a beam (returning or not) reports a spurious
-   return at a range uniform in ``[min_range, max_range]`` (dust, rain, a reflection: a
-   sensor fault, 0 by default).
-
-Pose error: the reported pose of each line uses the nodding angle plus encoder noise
-(``encoder_sigma_deg`` per line) and a head (torso) pose estimate biased once per sweep by a
-small rotation (``head_rot_sigma_deg`` per axis) and translation (``head_trans_sigma`` per
-axis), giving point errors of a few cm at 3-5 m.
+Noise (mixed pixels, Gaussian range noise, quantisation, grazing and random dropouts,
+outliers) and pose error (encoder noise, head-pose bias) are modelled in
+:mod:`sim.lidar_noise`; the settings (:class:`LidarConfig`, :class:`LidarNoiseConfig`) live
+in :mod:`sim.lidar_config`. Both are re-exported here, so ``from sim.lidar import
+LidarConfig, apply_range_noise`` keeps working.
 
 Visibility, honestly: the lowest scan plane (1.2 rad) meets the floor ~0.5 m in front of the
 lidar, so the floor right at the feet is never seen; the beams behind the head hit the floor
@@ -61,173 +46,15 @@ import mujoco
 import numpy as np
 
 from models.errors import ConfigError
-from models.robot import GROUP_WORLD, LIDAR_PITCH_RANGE
+from models.robot import GROUP_WORLD
 from perception.cloud import PointCloud
 from perception.range_image import line_pitch, sweep_to_range_image
+from sim.lidar_config import LidarConfig, LidarNoiseConfig
+from sim.lidar_noise import apply_range_noise, reported_poses
 
 SITE = "lidar"
 JOINT = "lidar_pitch"
 ACTUATOR = "lidar_pitch"
-
-
-def _check(name: str, value, lo: float, hi: float, *, lo_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok:
-        lb = "(" if lo_open else "["
-        raise ConfigError(name, value, f"must be a number in {lb}{lo}, {hi}]")
-
-
-@dataclass(frozen=True, kw_only=True)
-class LidarNoiseConfig:
-    """Range and pose errors of the simulated lidar; a zero switches that part off."""
-
-    range_sigma_near: float = 0.01
-    """Range noise std below ``range_sigma_near / range_sigma_rel`` (1 m) [m]."""
-    range_sigma_rel: float = 0.01
-    """Range noise std as a fraction of the range beyond 1 m [-]."""
-    quantum: float = 0.001
-    """Range resolution [m]; 0 disables quantisation."""
-    max_incidence_deg: float = 80.0
-    """Beams hitting a surface more obliquely than this (from its normal) return nothing
-    [deg]; 90 disables grazing dropouts."""
-    dropout_prob: float = 0.005
-    """Probability that a beam returns nothing at random [-]."""
-    outlier_prob: float = 0.0
-    """Probability that a beam reports a spurious return at a range uniform in the sensor's
-    ``[min_range, max_range]``, whatever it hit (a fault model; 0 = none) [-]."""
-    mixed_pixel_prob: float = 0.5
-    """Probability of a mixed pixel at each depth discontinuity [-]."""
-    mixed_pixel_jump: float = 0.10
-    """Range jump between neighbouring beams that counts as a discontinuity [m]."""
-    encoder_sigma_deg: float = 0.1
-    """Std of the nodding-joint angle error, drawn per line [deg]."""
-    head_rot_sigma_deg: float = 0.3
-    """Std of the head-orientation bias per axis, drawn once per sweep [deg]."""
-    head_trans_sigma: float = 0.01
-    """Std of the head-position bias per axis, drawn once per sweep [m]."""
-
-    def __post_init__(self):
-        p = "lidar.noise."
-        _check(p + "range_sigma_near", self.range_sigma_near, 0.0, 0.5)
-        _check(p + "range_sigma_rel", self.range_sigma_rel, 0.0, 0.5)
-        _check(p + "quantum", self.quantum, 0.0, 0.1)
-        _check(p + "max_incidence_deg", self.max_incidence_deg, 0.0, 90.0, lo_open=True)
-        _check(p + "dropout_prob", self.dropout_prob, 0.0, 1.0)
-        _check(p + "outlier_prob", self.outlier_prob, 0.0, 1.0)
-        _check(p + "mixed_pixel_prob", self.mixed_pixel_prob, 0.0, 1.0)
-        _check(p + "mixed_pixel_jump", self.mixed_pixel_jump, 0.0, 10.0, lo_open=True)
-        _check(p + "encoder_sigma_deg", self.encoder_sigma_deg, 0.0, 5.0)
-        _check(p + "head_rot_sigma_deg", self.head_rot_sigma_deg, 0.0, 10.0)
-        _check(p + "head_trans_sigma", self.head_trans_sigma, 0.0, 0.5)
-
-    def scaled(self, factor: float) -> LidarNoiseConfig:
-        """This model with every error multiplied by ``factor`` >= 0 (0 gives :meth:`off`).
-
-        Standard deviations and probabilities scale linearly (probabilities capped at 1);
-        the grazing limit moves towards 90 deg (``90 - factor * (90 - max_incidence)``,
-        at least 1 deg); the quantum is kept unless ``factor`` is 0.
-        """
-        _check("lidar.noise.scale", factor, 0.0, 100.0)
-        k = float(factor)
-        return LidarNoiseConfig(
-            range_sigma_near=self.range_sigma_near * k,
-            range_sigma_rel=self.range_sigma_rel * k,
-            quantum=self.quantum if k > 0 else 0.0,
-            max_incidence_deg=max(90.0 - k * (90.0 - self.max_incidence_deg), 1.0),
-            dropout_prob=min(self.dropout_prob * k, 1.0),
-            outlier_prob=min(self.outlier_prob * k, 1.0),
-            mixed_pixel_prob=min(self.mixed_pixel_prob * k, 1.0),
-            mixed_pixel_jump=self.mixed_pixel_jump,
-            encoder_sigma_deg=self.encoder_sigma_deg * k,
-            head_rot_sigma_deg=self.head_rot_sigma_deg * k,
-            head_trans_sigma=self.head_trans_sigma * k,
-        )
-
-    @staticmethod
-    def off() -> LidarNoiseConfig:
-        """A noise-free sensor: exact ranges (no quantisation) and exact poses."""
-        return LidarNoiseConfig(
-            range_sigma_near=0.0,
-            range_sigma_rel=0.0,
-            quantum=0.0,
-            max_incidence_deg=90.0,
-            dropout_prob=0.0,
-            mixed_pixel_prob=0.0,
-            encoder_sigma_deg=0.0,
-            head_rot_sigma_deg=0.0,
-            head_trans_sigma=0.0,
-        )
-
-
-@dataclass(frozen=True, kw_only=True)
-class LidarConfig:
-    """A nodding 2D lidar, by default a Hokuyo URG-04LX sweeping from horizon to feet."""
-
-    fov_deg: float = 240.0
-    """Field of view of one scan line, centred on the site's +x [deg]."""
-    angular_step_deg: float = 0.33
-    """Angle between neighbouring beams [deg]; the beam count is ``round(fov/step) + 1``."""
-    scan_rate_hz: float = 10.0
-    """Scan lines per second [Hz]."""
-    min_range: float = 0.02
-    """Closer surfaces return nothing [m]."""
-    max_range: float = 5.6
-    """Farther surfaces return nothing [m]."""
-    pitch_start: float = 0.05
-    """Nodding angle of the first line, positive = looking down [rad]."""
-    pitch_end: float = 1.2
-    """Nodding angle of the last line [rad]."""
-    nod_speed: float = 0.08
-    """Commanded nodding speed [rad/s]; 0.08 gives ~141 lines (~103k beams) per sweep."""
-    min_pitch_step_deg: float = 0.18
-    """Lines closer than this in pitch to the previously kept one are dropped
-    (Oßwald et al. 2011: 0.18 deg) [deg]."""
-    control_dt: float = 0.02
-    """Period of ``advance`` calls and actuator command updates; divides 1/scan_rate [s]."""
-    settle_time: float = 2.0
-    """Longest wait for the joint to reach the start (and end) pitch [s]."""
-    settle_tol_deg: float = 0.2
-    """The joint has reached a pitch when within this angle of it [deg]."""
-    noise: LidarNoiseConfig = field(default_factory=LidarNoiseConfig)
-    """Range and pose error model."""
-
-    def __post_init__(self):
-        lo, hi = LIDAR_PITCH_RANGE
-        _check("lidar.fov_deg", self.fov_deg, 0.0, 360.0, lo_open=True)
-        _check("lidar.angular_step_deg", self.angular_step_deg, 0.0, self.fov_deg, lo_open=True)
-        _check("lidar.scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0, lo_open=True)
-        _check("lidar.min_range", self.min_range, 0.0, 100.0)
-        _check("lidar.max_range", self.max_range, self.min_range, 100.0, lo_open=True)
-        _check("lidar.pitch_start", self.pitch_start, lo, hi)
-        _check("lidar.pitch_end", self.pitch_end, self.pitch_start, hi, lo_open=True)
-        _check("lidar.nod_speed", self.nod_speed, 0.0, 10.0, lo_open=True)
-        _check("lidar.min_pitch_step_deg", self.min_pitch_step_deg, 0.0, 10.0)
-        _check("lidar.control_dt", self.control_dt, 0.0, self.line_period, lo_open=True)
-        ratio = self.line_period / self.control_dt
-        if abs(ratio - round(ratio)) > 1e-6:
-            raise ConfigError(
-                "lidar.control_dt", self.control_dt, f"must divide the line period {ratio=}"
-            )
-        _check("lidar.settle_time", self.settle_time, 0.0, 60.0)
-        _check("lidar.settle_tol_deg", self.settle_tol_deg, 0.0, 10.0, lo_open=True)
-        if not isinstance(self.noise, LidarNoiseConfig):
-            raise ConfigError("lidar.noise", self.noise, "a LidarNoiseConfig")
-
-    @property
-    def num_beams(self) -> int:
-        """Beams per scan line (728 for the URG-04LX defaults)."""
-        return int(round(self.fov_deg / self.angular_step_deg)) + 1
-
-    @property
-    def line_period(self) -> float:
-        """Time between scan lines [s]."""
-        return 1.0 / self.scan_rate_hz
-
-    def beam_angles(self) -> np.ndarray:
-        """Beam angles in the scan plane, ascending from -fov/2 to +fov/2 [rad], shape (B,)."""
-        half = math.radians(self.fov_deg) / 2
-        return np.linspace(-half, half, self.num_beams)
 
 
 @dataclass(frozen=True, eq=False)
@@ -344,112 +171,6 @@ class LineCaster:
         inc = np.degrees(np.arccos(np.clip(cos_inc, 0.0, 1.0)))
         inc[~ok] = np.nan
         return r, gid, inc
-
-
-def apply_range_noise(
-    ranges_true: np.ndarray,
-    incidence_deg: np.ndarray,
-    noise: LidarNoiseConfig,
-    rng: np.random.Generator,
-    *,
-    range_limits: tuple[float, float] = (0.02, 5.6),
-) -> tuple[np.ndarray, np.ndarray]:
-    """Measured ranges from noise-free ones (see the module docstring for the model).
-
-    Args:
-        ranges_true: (L, B) noise-free ranges, NaN for no return [m].
-        incidence_deg: (L, B) incidence angles from the surface normal [deg].
-        noise: The error model.
-        rng: Source of all randomness (outliers draw from it only when ``outlier_prob``
-            > 0, so a fault-free model consumes the same stream as before).
-        range_limits: ``(min_range, max_range)`` of the sensor, the interval outliers are
-            drawn from [m].
-
-    Returns:
-        ``(ranges, mixed)``: (L, B) noisy ranges with NaN for no return, and the mask of
-        mixed pixels.
-    """
-    r0 = np.asarray(ranges_true, float)
-    r = r0.copy()
-    # 1. Mixed pixels at discontinuities along each line: the farther beam of the pair.
-    jump = np.abs(np.diff(r0, axis=1)) > noise.mixed_pixel_jump  # NaN compares False
-    pick = jump & (rng.random(jump.shape) < noise.mixed_pixel_prob)
-    u = rng.random(jump.shape)
-    near = np.fmin(r0[:, :-1], r0[:, 1:])
-    far = np.fmax(r0[:, :-1], r0[:, 1:])
-    far_is_right = r0[:, 1:] > r0[:, :-1]
-    mixed = np.zeros(r0.shape, bool)
-    rows, cols = np.nonzero(pick)
-    cols = cols + far_is_right[rows, cols]
-    r[rows, cols] = near[pick] + u[pick] * (far[pick] - near[pick])
-    mixed[rows, cols] = True
-    # 2. Gaussian range noise, 3. quantisation.
-    sigma = np.maximum(noise.range_sigma_near, noise.range_sigma_rel * r)
-    r = r + sigma * rng.standard_normal(r.shape)
-    if noise.quantum > 0:
-        r = np.round(r / noise.quantum) * noise.quantum
-    # 4. Grazing and 5. random dropouts.
-    drop = incidence_deg > noise.max_incidence_deg
-    drop |= rng.random(r.shape) < noise.dropout_prob
-    r[drop] = np.nan
-    mixed &= ~drop
-    # 6. Outliers: spurious returns at uniformly random ranges.
-    if noise.outlier_prob > 0:
-        lo, hi = range_limits
-        spurious = rng.random(r.shape) < noise.outlier_prob
-        r[spurious] = rng.uniform(lo, hi, size=int(spurious.sum()))
-        mixed &= ~spurious
-    return r, mixed
-
-
-def _rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: rotation by |w| [rad] about w."""
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-15:
-        return np.eye(3)
-    k = w / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
-
-
-def reported_poses(
-    T_world_lidar_true: np.ndarray,
-    T_world_head: np.ndarray,
-    T_joint_lidar: np.ndarray,
-    noise: LidarNoiseConfig,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Poses the robot believes: encoder noise on the nodding angle and a head-pose bias.
-
-    ``T_reported = T_world_head · ΔT_bias · T_head_lidar · T_lidar_joint · R_y(δq) · T_joint_lidar``
-    with ``δq ~ N(0, encoder_sigma)`` per line and ``ΔT_bias`` drawn once.
-
-    Args:
-        T_world_lidar_true: (L, 4, 4) true lidar poses.
-        T_world_head: (L, 4, 4) poses of the body carrying the nodding joint (torso).
-        T_joint_lidar: (4, 4) lidar site in the nodding joint's (mount body's) frame.
-        noise: The error model.
-        rng: Source of all randomness.
-
-    Returns:
-        ``(T_world_lidar_reported (L, 4, 4), delta_pitch (L,) [rad])``.
-    """
-    L = len(T_world_lidar_true)
-    dq = math.radians(noise.encoder_sigma_deg) * rng.standard_normal(L)
-    bias = np.eye(4)
-    bias[:3, :3] = _rotvec_to_matrix(
-        math.radians(noise.head_rot_sigma_deg) * rng.standard_normal(3)
-    )
-    bias[:3, 3] = noise.head_trans_sigma * rng.standard_normal(3)
-    T_lidar_joint = np.linalg.inv(T_joint_lidar)
-    out = np.empty_like(T_world_lidar_true)
-    for k in range(L):
-        Ry = np.eye(4)
-        c, s = math.cos(dq[k]), math.sin(dq[k])
-        Ry[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
-        T_head_lidar = np.linalg.inv(T_world_head[k]) @ T_world_lidar_true[k]
-        out[k] = T_world_head[k] @ bias @ T_head_lidar @ T_lidar_joint @ Ry @ T_joint_lidar
-    return out, dq
 
 
 def _keep_lines(pitches: np.ndarray, min_step: float) -> np.ndarray:
@@ -614,3 +335,19 @@ def benchmark(seed: int = 0) -> dict:
 
 if __name__ == "__main__":
     benchmark()
+
+
+__all__ = [
+    "ACTUATOR",
+    "JOINT",
+    "SITE",
+    "LidarConfig",
+    "LidarNoiseConfig",
+    "LineCaster",
+    "Sweep",
+    "apply_range_noise",
+    "benchmark",
+    "reported_poses",
+    "run_sweep",
+    "stepping_advance",
+]
