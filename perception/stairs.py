@@ -66,6 +66,7 @@ from perception.stairs_edges import (
     hull_line,
     make_risers,
     riser_line,
+    share_outline_edges,
 )
 from perception.stairs_levels import (
     chain_levels,
@@ -80,6 +81,7 @@ from perception.stairs_outline import (
     gaps_and_extents,
     prepare_outlines,
 )
+from perception.stairs_winders import pool_walking_line
 
 _DEFAULT_CONFIG = StairConfig()
 
@@ -160,85 +162,38 @@ def reconstruct(
     vp_xy = None if viewpoint is None else (float(viewpoint[0]), float(viewpoint[1]))
     front = attach_risers(chain, risers, floor, vp_xy, cfg)
 
-    n_lv = len(chain)
-    cents = [lv.cxy for lv in chain]
-
-    def toward_tread(k: int) -> tuple[float, float]:
-        r = front[k]
-        s = (cents[k][0] * r.n_xy[0] + cents[k][1] * r.n_xy[1]) - r.c_xy
-        return (r.n_xy[0], r.n_xy[1]) if s > 0 else (-r.n_xy[0], -r.n_xy[1])
-
+    lines = _edge_lines(chain, front, viewpoint, cfg)
+    share_outline_edges(chain, lines, cfg.shared_edge_max_gap, cfg.edge_merge_deg)
     results = []
-    last_turn = 0.0  # signed turn from front to back edge of the last tread [rad]
-    for k, lv in enumerate(chain):
-        # Expected ascent: own riser, neighbours' risers, neighbours' positions, viewpoint.
-        a0 = None
-        for j in (k, k + 1, k - 1):
-            if 0 <= j < n_lv and front[j] is not None:
-                a0 = toward_tread(j)
-                break
-        if a0 is None:
-            if k + 1 < n_lv:
-                a0 = (cents[k + 1][0] - cents[k][0], cents[k + 1][1] - cents[k][1])
-            elif k > 0:
-                a0 = (cents[k][0] - cents[k - 1][0], cents[k][1] - cents[k - 1][1])
-            elif viewpoint is not None:
-                a0 = (cents[k][0] - float(viewpoint[0]), cents[k][1] - float(viewpoint[1]))
-            else:
-                a0 = (1.0, 0.0)
-        norm = math.hypot(*a0) or 1.0
-        a0 = (a0[0] / norm, a0[1] / norm)
-
-        if front[k] is not None:
-            line_f = riser_line(lv, front[k], toward_tread(k))
-        else:
-            hull = hull_line(lv, (-a0[0], -a0[1]), cfg, cfg.edge_search_deg)
-            if hull is None:
-                continue
-            line_f = (-hull[0], -hull[1], -hull[2])
-        back_riser = front[k + 1] if k + 1 < n_lv else None
+    for k, (lv, e) in enumerate(zip(chain, lines, strict=True)):
+        if e is None:
+            continue
+        line_f, line_b = e[0], e[2]
+        back_riser = front[k + 1] if k + 1 < len(chain) else None
         f0, f1, far = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
-        front_width = math.dist(f0, f1)
-        reliable = True
-        if back_riser is not None:
-            line_b = riser_line(lv, back_riser, line_f)
-        else:
-            hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
-            if hull is not None and hull[3] >= cfg.min_back_fraction * front_width:
-                line_b = hull[:3]
-            else:
-                # No trustworthy back side (a partial view): continue the last turn seen.
-                reliable = False
-                c, s_ = math.cos(last_turn), math.sin(last_turn)
-                bx, by = c * line_f[0] - s_ * line_f[1], s_ * line_f[0] + c * line_f[1]
-                line_b = (bx, by, max(bx * x + by * y for x, y in lv.poly_list()))
-        if reliable:
-            last_turn = math.atan2(
-                line_f[0] * line_b[1] - line_f[1] * line_b[0],
-                line_f[0] * line_b[0] + line_f[1] * line_b[1],
-            )
         b0, b1, _ = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
         m_f = ((f0[0] + f1[0]) / 2, (f0[1] + f1[1]) / 2)
-        ux, uy = line_f[0] + line_b[0], line_f[1] + line_b[1]
-        norm = math.hypot(ux, uy)
-        ux, uy = ux / norm, uy / norm
+        ux, uy = _unit(line_f[0] + line_b[0], line_f[1] + line_b[1])
         if cfg.walking_line == "extents":
             # Depth between the edge lines along the walking line (through the middle of
             # both edges' extents: either edge may be cut short by the view).
             p_f, p_b = _walking_line(line_f, line_b, (f0, f1), (b0, b1))
         else:
             p_f, p_b = m_f, ((b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2)
-        depth = (p_b[0] - p_f[0]) * ux + (p_b[1] - p_f[1]) * uy
+        front_width = math.dist(f0, f1)
         results.append(
             dict(
+                k=k,
                 level=lv,
+                line_f=line_f,
+                line_b=line_b,
                 f=(f0, f1),
                 b=(b0, b1),
                 m_f=m_f,
                 p_f=p_f,
                 u=(ux, uy),
                 n_f=line_f[:2],
-                depth=depth,
+                depth=(p_b[0] - p_f[0]) * ux + (p_b[1] - p_f[1]) * uy,
                 far=far,
                 width=max(front_width, math.dist(b0, b1)),
                 front_width=front_width,
@@ -255,6 +210,8 @@ def reconstruct(
         is_landing = results[-1]["far"] >= cfg.landing_depth_factor * statistics.median(depths)
     else:
         is_landing = results[-1]["far"] >= cfg.landing_min_depth
+    if cfg.walking_line == "extents":
+        pool_walking_line(results[:-1] if is_landing else results, cfg)
 
     _rises(results, floor, cfg)
     treads = []
@@ -296,6 +253,76 @@ def reconstruct(
             "floor_seen": floor is not None,
         },
     )
+
+
+def _edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> list:
+    """Stage 3: per tread its front and back edge lines (normals along the ascent) and
+    where each comes from, ``[line_f, "riser" | "outline", line_b, "riser" | "outline"]``,
+    or None when no front edge is found.
+
+    The expected ascent comes from the tread's own riser, its neighbours' risers, the
+    neighbours' positions or the viewpoint; without a riser, the outline's side facing
+    against it is the front edge, the side facing the front edge's normal the back edge
+    (when at least ``min_back_fraction`` of the front edge long, else the back edge
+    continues the last turn seen).
+    """
+    n_lv = len(chain)
+    cents = [lv.cxy for lv in chain]
+
+    def toward_tread(k: int) -> tuple[float, float]:
+        r = front[k]
+        s = (cents[k][0] * r.n_xy[0] + cents[k][1] * r.n_xy[1]) - r.c_xy
+        return (r.n_xy[0], r.n_xy[1]) if s > 0 else (-r.n_xy[0], -r.n_xy[1])
+
+    out: list = []
+    last_turn = 0.0  # signed turn from front to back edge of the last tread [rad]
+    for k, lv in enumerate(chain):
+        a0 = None
+        for j in (k, k + 1, k - 1):
+            if 0 <= j < n_lv and front[j] is not None:
+                a0 = toward_tread(j)
+                break
+        if a0 is None:
+            if k + 1 < n_lv:
+                a0 = (cents[k + 1][0] - cents[k][0], cents[k + 1][1] - cents[k][1])
+            elif k > 0:
+                a0 = (cents[k][0] - cents[k - 1][0], cents[k][1] - cents[k - 1][1])
+            elif viewpoint is not None:
+                a0 = (cents[k][0] - float(viewpoint[0]), cents[k][1] - float(viewpoint[1]))
+            else:
+                a0 = (1.0, 0.0)
+        a0 = _unit(*a0)
+        if front[k] is not None:
+            line_f, src_f = riser_line(lv, front[k], toward_tread(k)), "riser"
+        else:
+            hull = hull_line(lv, (-a0[0], -a0[1]), cfg, cfg.edge_search_deg)
+            if hull is None:
+                out.append(None)
+                continue
+            line_f, src_f = (-hull[0], -hull[1], -hull[2]), "outline"
+        back_riser = front[k + 1] if k + 1 < n_lv else None
+        reliable = True
+        if back_riser is not None:
+            line_b, src_b = riser_line(lv, back_riser, line_f), "riser"
+        else:
+            src_b = "outline"
+            hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
+            f0, f1, _ = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
+            if hull is not None and hull[3] >= cfg.min_back_fraction * math.dist(f0, f1):
+                line_b = hull[:3]
+            else:
+                # No trustworthy back side (a partial view): continue the last turn seen.
+                reliable = False
+                c, s_ = math.cos(last_turn), math.sin(last_turn)
+                bx, by = c * line_f[0] - s_ * line_f[1], s_ * line_f[0] + c * line_f[1]
+                line_b = (bx, by, max(bx * x + by * y for x, y in lv.poly_list()))
+        if reliable:
+            last_turn = math.atan2(
+                line_f[0] * line_b[1] - line_f[1] * line_b[0],
+                line_f[0] * line_b[0] + line_f[1] * line_b[1],
+            )
+        out.append([line_f, src_f, line_b, src_b])
+    return out
 
 
 def _walking_line(line_f, line_b, front, back):

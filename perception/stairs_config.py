@@ -63,6 +63,16 @@ class StairConfig:
     """A back side taken from the outline must be at least this fraction of the front
     edge's length; else (a partial view) the back edge continues the previous tread's
     turn."""
+    winder_min_turn_deg: float = 4.0
+    """A tread whose front and back edges turn by at least this is a winder: runs of
+    winders share one axis and one walking line (:mod:`perception.stairs_winders`) [deg]."""
+    winder_axis_tolerance: float = 0.10
+    """A winder's edge lines must pass this close to its run's axis to take the run's
+    walking line [m]."""
+    shared_edge_max_gap: float = 0.06
+    """A tread's back side and the next tread's front side, both taken from their
+    outlines, closer than this are one edge: both take the line midway [m] (each outline
+    is pushed out by the range noise, one forwards, the other backwards)."""
     edge_merge_deg: float = 8.0
     """Hull edges within this angle of each other form one straight side [deg]."""
     floor_height: float | None = 0.0
@@ -94,6 +104,7 @@ class StairConfig:
             "vertical_max_tilt_deg",
             "edge_search_deg",
             "max_turn_deg",
+            "winder_min_turn_deg",
         )
         if self.walking_line not in ("auto", "midpoints", "extents"):
             raise ConfigError(
@@ -120,6 +131,8 @@ class StairConfig:
             "edge_band",
             "floor_min_extent",
             "landing_min_depth",
+            "winder_axis_tolerance",
+            "shared_edge_max_gap",
         )
         for name in positive:
             v = getattr(self, name)

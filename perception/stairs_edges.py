@@ -193,6 +193,45 @@ def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bo
     return p0, p1, far
 
 
+def share_outline_edges(chain: list[Level], lines: list, max_gap: float, max_deg: float) -> None:
+    """One edge between two treads whose facing sides both come from their outlines.
+
+    A tread's back side and the next tread's front side are the same line in the world
+    (the riser between them, unseen). Each outline is pushed out by the range noise along
+    the beams: the lower tread's beyond the riser (the riser's lowest returns fall within
+    the tread plane's tolerance), the upper tread's in front of its nosing. When the two
+    lines are within ``max_deg`` [deg] of parallel and ``max_gap`` [m] of each other,
+    both are replaced, in place, by the line midway (the bisector of the two).
+
+    Args:
+        chain: Treads bottom to top.
+        lines: Per tread ``[line_f, src_f, line_b, src_b]`` or None (see
+            :func:`perception.stairs._edge_lines`); normals along the ascent.
+        max_gap: Largest distance between the two lines [m].
+        max_deg: Largest angle between them [deg].
+    """
+    cos_max = math.cos(math.radians(max_deg))
+    for k in range(len(lines) - 1):
+        lo, hi = lines[k], lines[k + 1]
+        if lo is None or hi is None or lo[3] != "outline" or hi[1] != "outline":
+            continue
+        (ax, ay, ac), (bx, by, bc) = lo[2], hi[0]
+        if ax * bx + ay * by < cos_max:
+            continue
+        # Distance between the lines at the point of the back line nearest the midpoint
+        # of the two treads' centroids.
+        mx = 0.5 * (chain[k].cxy[0] + chain[k + 1].cxy[0])
+        my = 0.5 * (chain[k].cxy[1] + chain[k + 1].cxy[1])
+        h = ac - (ax * mx + ay * my)
+        qx, qy = mx + h * ax, my + h * ay
+        if abs(bx * qx + by * qy - bc) > max_gap:
+            continue
+        nx, ny = ax + bx, ay + by
+        s = math.hypot(nx, ny)
+        mid = (nx / s, ny / s, (ac + bc) / s)
+        lo[2], hi[0] = mid, mid
+
+
 __all__ = [
     "Riser",
     "attach_risers",
@@ -200,4 +239,5 @@ __all__ = [
     "hull_line",
     "make_risers",
     "riser_line",
+    "share_outline_edges",
 ]
