@@ -128,6 +128,8 @@ class FusionConfig:
                 raise ConfigError(f"fusion.{name}", e, "a finite number >= 0 [m]")
         if not 0.0 <= self.inconsistent_factor <= 1.0:
             raise ConfigError("fusion.inconsistent_factor", self.inconsistent_factor, "in [0, 1]")
+        if not isinstance(self.complete_narrow, bool):
+            raise ConfigError("fusion.complete_narrow", self.complete_narrow, "true or false")
 
 
 def consistent(old: Tread, new: Tread, config: FusionConfig | None = None) -> bool:

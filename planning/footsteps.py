@@ -125,18 +125,44 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+FACING_COS = 0.7
+"""An edge lies across a sole's forward axis (behind or in front of it, not at its side)
+when its inward normal's cosine with that axis exceeds this in magnitude (~45 deg) [-]."""
+
+
+def tread_edges(tread: Tread) -> tuple[np.ndarray, np.ndarray]:
+    """The tread's outline in xy and the inward unit normal of each of its edges.
+
+    Args:
+        tread: A tread; its outline is counter-clockwise seen from above (the contract of
+            :class:`models.geometry.Tread`; a clockwise one is reversed first).
+
+    Returns:
+        ``(poly, normals)``: vertices (K, 2) [m] and, for edge ``i`` from vertex ``i`` to
+        ``i + 1``, its inward unit normal (K, 2), to the left of the edge.
+    """
+    poly = np.asarray(tread.polygon, float)[:, :2]
+    x, y = poly[:, 0], poly[:, 1]
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
+        poly = poly[::-1]
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+    return poly, normals
+
+
 def _edges(tread: Tread, fwd: np.ndarray, cfg: FootstepConfig):
     """Polygon vertices, inward unit normals and per-edge margins for a sole facing ``fwd``.
 
     An edge whose inward normal points along the sole's forward direction lies behind the
-    sole (the riser), one pointing backwards in front of it (the nosing); others are ends.
+    sole (the riser), one pointing backwards in front of it (the nosing); others are ends
+    (:data:`FACING_COS`).
     """
-    poly = np.asarray(tread.polygon)[:, :2]
-    edges = np.roll(poly, -1, axis=0) - poly
-    normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+    poly, normals = tread_edges(tread)
     along = normals @ fwd
     margins = np.where(
-        along > 0.7, cfg.riser_margin, np.where(along < -0.7, cfg.nosing_margin, cfg.side_margin)
+        along > FACING_COS,
+        cfg.riser_margin,
+        np.where(along < -FACING_COS, cfg.nosing_margin, cfg.side_margin),
     )
     return poly, normals, margins
 

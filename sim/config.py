@@ -13,6 +13,8 @@ from models.config_io import from_dict, load_yaml, merge, parse_overrides, to_di
 from models.robot import RobotConfig
 from models.scene import SceneConfig, SceneSpec
 from models.staircase import StairSpec
+from perception.fusion import FusionConfig
+from perception.outliers import OutlierConfig
 from perception.pipeline import PerceptionConfig
 from planning.footsteps import FootstepConfig
 from planning.walk import WalkConfig
@@ -20,7 +22,7 @@ from sim.climb import ClimbConfig
 from sim.controller import ControllerConfig
 from sim.disturbances import PushConfig
 from sim.lidar import LidarConfig
-from sim.mission import MissionConfig
+from sim.mission_config import MissionConfig
 from sim.stereo import StereoConfig
 from sim.world import FallConfig
 
@@ -35,6 +37,10 @@ class Config:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     stereo: StereoConfig = field(default_factory=StereoConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    outliers: OutlierConfig = field(default_factory=OutlierConfig)
+    """Thresholds of the lidar outlier filter (on with ``mission.outlier_filter``)."""
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    """Tolerances of the fusion of each scan's model into the running one."""
     footsteps: FootstepConfig = field(default_factory=FootstepConfig)
     walking: WalkConfig = field(default_factory=WalkConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)

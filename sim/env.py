@@ -8,9 +8,11 @@ tracks a walk plan onto the landing) and adds the action to its torques:
 
 so the zero action is the built-in climb. The stair model the plan and the observation
 use comes from ``perception``: the ground truth (default, fast), or one lidar sweep with
-scan-line grouping taken while standing at reset (the mission's first scan). The plan is
-made once per episode; rescanning during an episode is what ``stairclimb climb`` does and
-is not part of this env.
+scan-line grouping taken while standing at reset, perceived as the mission perceives its
+first scan (:func:`sim.scan_perception.perceive_scan`, the one call path of both: outlier
+filter, perception registered on the soles, fusion). The plan is made once per episode;
+rescanning during an episode is what ``stairclimb climb`` does and is not part of this
+env.
 
 Observation (float64): joint positions (29) and velocities (29), base orientation as a
 wxyz quaternion (4) and local angular velocity (3), sole contact flags (2), then the
@@ -35,8 +37,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from models.errors import ConfigError
+from models.errors import ConfigError, PerceptionError
 from models.scene import SceneSpec
+from perception.fusion import FusionConfig
+from perception.outliers import OutlierConfig
 from planning.footsteps import FootstepConfig, plan_footsteps
 from planning.walk import WalkConfig, WalkPlan
 from sim.controller import ControllerConfig, WholeBodyController
@@ -54,6 +58,13 @@ class EnvConfig:
     scene: SceneSpec = SceneSpec()
     perception: Literal["ground_truth", "lidar"] = "ground_truth"
     """Where the stair model comes from (see the module docstring)."""
+    outlier_filter: bool = True
+    """Lidar reset: remove isolated returns first (as ``mission.outlier_filter``)."""
+    outliers: OutlierConfig = OutlierConfig()
+    """Lidar reset: thresholds of the outlier filter (as the run config's ``outliers``)."""
+    fusion: FusionConfig = FusionConfig()
+    """Lidar reset: fusion tolerances (as the run config's ``fusion``; one scan is fused
+    into no earlier model, which completes narrow treads and mends shared edges)."""
     action_mode: Literal["residual", "torque"] = "residual"
     residual_scale: float = 0.2
     """Residual torques at |action| = 1, as a fraction of each joint's effort limit."""
@@ -71,6 +82,8 @@ class EnvConfig:
     def __post_init__(self):
         if self.perception not in ("ground_truth", "lidar"):
             raise ConfigError("env.perception", self.perception, "'ground_truth' or 'lidar'")
+        if not isinstance(self.outlier_filter, bool):
+            raise ConfigError("env.outlier_filter", self.outlier_filter, "true or false")
         if self.action_mode not in ("residual", "torque"):
             raise ConfigError("env.action_mode", self.action_mode, "'residual' or 'torque'")
         if not (isinstance(self.control_periods, int) and 1 <= self.control_periods <= 100):
@@ -218,32 +231,30 @@ class StairClimbEnv(gym.Env):
 
     # ------------------------------------------------------------------ pieces
     def _scan_model(self):
-        from perception.pipeline import PerceptionConfig, perceive
+        """The stair model of one standing lidar sweep, perceived as the mission's first
+        scan is (:func:`sim.scan_perception.perceive_scan`; default perception settings)."""
+        from perception.pipeline import PerceptionConfig  # imported on use: cheap gym.make
         from sim.lidar import LidarConfig
+        from sim.scan_perception import perceive_scan
         from sim.scanning import stand_and_scan
 
+        cfg = self.config
         scan = stand_and_scan(
             self.world, self.controller, lidar=LidarConfig(), stereo=None, rng=self.np_random
         )
-        # As the mission perceives (sim.mission): the tuned scan-line thresholds, robust
-        # outlines, and registration on the soles from the robot's own kinematics.
-        pcfg = PerceptionConfig()
         soles = np.stack([self.world.T_world_foot(s) for s in ("left", "right")])
-        res = perceive(
-            scan.clouds["lidar"],
-            sensor="lidar",
-            method=pcfg.method_for("lidar"),
-            stairs=pcfg.stairs_for("lidar"),
-            segmenter_config=pcfg.segmenter_config("lidar"),
+        seen = perceive_scan(
+            scan.clouds,
+            perception=PerceptionConfig(),
+            outliers=cfg.outliers if cfg.outlier_filter else None,
+            fusion=cfg.fusion,
             T_world_soles=soles,
-            registration=pcfg.registration,
-            outline_quantile=pcfg.outline_quantile,
+            previous=None,
         )
-        if res.model is None:
-            from models.errors import PerceptionError
-
-            raise PerceptionError(f"the reset scan gave no stair model: {res.reason}")
-        return res.model
+        if not seen.usable:
+            reasons = "; ".join(c.result.reason for c in seen.clouds if c.result.reason)
+            raise PerceptionError(f"the reset scan gave no stair model: {reasons}")
+        return seen.model
 
     def _surface_height(self) -> float:
         w = self.world
