@@ -43,209 +43,36 @@ every numeric threshold is ours; each is tied to the estimated noise as the pape
    least ``min_region_points`` (50) points become planes, fitted to the raw points by
    least squares along the rays (:func:`fit_plane_along_rays`: total least squares tilts
    a grazing tread under range noise).
+
+Module layout: the thresholds are :class:`LineRegionConfig`
+(:mod:`perception.planes.line_region_config`), the along-ray geometry (depth, median
+filter, plane fit, residuals, noise estimate, boundary competition) is in
+:mod:`perception.planes.line_region_geometry`; this module holds the segmenter (row
+splitting, seeds, growth, trimming) and re-exports both.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import time
-import warnings
-from dataclasses import dataclass
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
-from models.errors import ConfigError, PointCloudError
+from models.errors import PointCloudError
 from perception.cloud import PointCloud
-from perception.planes.base import Plane, Segmentation, hull_polygon, make_plane
-
-_MIN_COS = 0.05
-"""Smallest |cos| between a ray and a plane normal used in along-ray residuals."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class LineRegionConfig:
-    """Thresholds of line-segment region growing (multiples of the estimated noise)."""
-
-    median_size: int = 3
-    """Median filter window [px], odd; 1 disables the filter (paper: small median filter)."""
-    sigma_min: float = 0.002
-    """Floor of the noise estimate [m] (keeps thresholds finite on noise-free data)."""
-    jump_rel: float = 0.05
-    """A row is cut where consecutive depths differ by more than this fraction of depth."""
-    split_k: float = 4.0
-    """Split a row segment while a point is farther than split_k * sigma from its chord."""
-    min_segment_points: int = 3
-    """Shorter segments are dropped (noise fragments)."""
-    seed_min_points: int = 8
-    """Minimum points of each of the three segments of a seed."""
-    seed_k: float = 2.0
-    """Seed coplanarity: plane rms <= seed_k * sigma."""
-    grow_k: float = 2.5
-    """Growth error test: rms distance of a segment to the region plane <= grow_k * sigma."""
-    bias_k: float = 4.0
-    """Growth: the segment's mean residual must be <= (bias_k / sqrt(n) + bias_floor_k) *
-    sigma for its n points (a riser row next to a tread is offset as a whole)."""
-    bias_floor_k: float = 0.5
-    """See ``bias_k``; the floor absorbs spatially correlated errors (stereo: raise it)."""
-    region_k: float = 2.0
-    """Growth: the region's plane rms including the new segment stays <= region_k * sigma."""
-    max_k: float = 6.0
-    """Seed and growth: largest point-to-plane distance <= max_k * sigma."""
-    trim_k: float = 3.0
-    """Edge trimming: drop region pixels farther than trim_k * sigma from the plane."""
-    trim_iterations: int = 3
-    """Rounds of fit-and-trim (a crease row pulled in by growth tilts the first fit)."""
-    min_region_points: int = 50
-    """Regions with fewer points after trimming are discarded."""
-
-    def __post_init__(self):
-        if self.median_size < 1 or self.median_size % 2 == 0:
-            raise ConfigError("line_region.median_size", self.median_size, "odd integer >= 1")
-        for name in (
-            "sigma_min",
-            "jump_rel",
-            "split_k",
-            "seed_k",
-            "grow_k",
-            "bias_k",
-            "bias_floor_k",
-            "region_k",
-            "max_k",
-            "trim_k",
-        ):
-            value = getattr(self, name)
-            if not value > 0:
-                raise ConfigError(f"line_region.{name}", value, "> 0")
-        if self.trim_iterations < 1:
-            raise ConfigError("line_region.trim_iterations", self.trim_iterations, ">= 1")
-        for name in ("min_segment_points", "seed_min_points", "min_region_points"):
-            value = getattr(self, name)
-            if value < 2:
-                raise ConfigError(f"line_region.{name}", value, "integer >= 2")
-
-
-def sensor_depth(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
-    """Depth per point and the sensor position each point was seen from.
-
-    Depth images (``T_world_camera`` set) give the camera-frame z; lidar clouds give the
-    range from the per-point origin; clouds with neither are assumed seen from (0, 0, 0)
-    (the PCD default viewpoint).
-
-    Returns:
-        (depth (N,) [m], NaN where invalid; origins_in_world (N, 3) [m]).
-    """
-    pts = cloud.points
-    if cloud.T_world_camera is not None:
-        T = np.asarray(cloud.T_world_camera, dtype=np.float64)
-        origins = np.broadcast_to(T[:3, 3], pts.shape)
-        depth = (pts - T[:3, 3]) @ T[:3, 2]
-    else:
-        origins = cloud.origins if cloud.origins is not None else np.zeros_like(pts)
-        depth = np.linalg.norm(pts - origins, axis=1)
-    return depth, origins
-
-
-def nan_median_filter(image: np.ndarray, size: int) -> np.ndarray:
-    """Median of the finite values in each size x size window; NaN pixels stay NaN."""
-    if size == 1:
-        return image.copy()
-    h = size // 2
-    padded = np.pad(image, h, constant_values=np.nan)
-    windows = sliding_window_view(padded, (size, size))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        out = np.nanmedian(windows.reshape(*image.shape, -1), axis=-1)
-    out[~np.isfinite(image)] = np.nan
-    return out
-
-
-def fit_plane_along_rays(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, float]:
-    """Plane minimizing range (along-ray) residuals of points seen from ``origin``.
-
-    Range noise displaces points along their rays, which biases a total-least-squares fit
-    towards the ray direction (a tread seen at a grazing angle tilts). Writing the plane as
-    ``a . q = 1`` for ``q = p - origin`` (``a = n / (d - n . origin)``), the range of a
-    point on ray ``u`` is ``1 / (a . u)``; to first order the range residual is
-    ``t (a . q - 1)`` for range ``t``, so the fit is the weighted linear least squares
-    ``min_a sum t^2 (a . q - 1)^2``.
-
-    Args:
-        points: (N, 3) points [m], N >= 3.
-        origin: (3,) sensor position [m] (the mean origin for a moving lidar).
-
-    Returns:
-        (unit normal pointing towards the origin, offset [m]) with ``normal @ p == offset``.
-    """
-    q = np.asarray(points, dtype=np.float64) - origin
-    t2 = np.sum(q * q, axis=1)
-    A = (q * t2[:, None]).T @ q
-    a = np.linalg.lstsq(A, q.T @ t2, rcond=None)[0]
-    scale = float(np.linalg.norm(a))
-    normal = -a / scale  # a points away from the origin (a . q = 1 > 0 on the plane)
-    return normal, float(normal @ origin - 1.0 / scale)
-
-
-def ray_plane(
-    points: np.ndarray, inliers: np.ndarray, origin: np.ndarray, fit: np.ndarray | None = None
-) -> Plane:
-    """:func:`make_plane` with normal and offset from :func:`fit_plane_along_rays`.
-
-    Args:
-        points: (N, 3) points [m]; inliers: indices of the plane's points.
-        origin: (3,) sensor position [m].
-        fit: Indices the normal and offset are fitted to (default: ``inliers``); the
-            outline and rms still cover all inliers.
-    """
-    plane = make_plane(points, inliers, viewpoint=origin)
-    pts = points[plane.inliers]
-    normal, offset = fit_plane_along_rays(pts if fit is None else points[fit], origin)
-    d = pts @ normal - offset
-    return dataclasses.replace(
-        plane,
-        normal=normal,
-        offset=offset,
-        rms=float(np.sqrt(np.mean(d * d))),
-        polygon=hull_polygon(pts, normal, offset),
-    )
-
-
-def ray_residuals(points, rays, normal, offset) -> np.ndarray:
-    """Distances [m] from points to a plane measured along their viewing rays.
-
-    Range noise acts along the ray, so this residual has the same spread on a frontal riser
-    and on a tread seen at a grazing angle (a perpendicular distance would not).
-    """
-    cos = np.maximum(np.abs(rays @ normal), _MIN_COS)
-    return (points @ normal - offset) / cos
-
-
-def estimate_noise(grid: np.ndarray, rays: np.ndarray, sigma_min: float) -> float:
-    """Range-noise std [m] from plane fits to every complete 3 x 3 neighbourhood.
-
-    Args:
-        grid: Points as a (rows, cols, 3) image, NaN where invalid [m].
-        rays: Unit viewing rays, same shape.
-        sigma_min: Floor of the estimate [m].
-    """
-    rows, cols = grid.shape[:2]
-    if rows < 3 or cols < 3:
-        return sigma_min
-    win = sliding_window_view(grid, (3, 3), axis=(0, 1)).reshape(-1, 3, 9)
-    wray = sliding_window_view(rays, (3, 3), axis=(0, 1)).reshape(-1, 3, 9)
-    ok = np.all(np.isfinite(win), axis=(1, 2))
-    win, wray = win[ok], wray[ok]
-    if len(win) == 0:
-        return sigma_min
-    centered = win - win.mean(axis=2, keepdims=True)
-    _, vec = np.linalg.eigh(centered @ centered.transpose(0, 2, 1) / 9.0)
-    normal = vec[:, :, 0]
-    perp = np.einsum("kij,ki->kj", centered, normal)
-    cos = np.maximum(np.abs(np.einsum("kij,ki->kj", wray, normal)), _MIN_COS)
-    rms = np.sqrt(np.mean((perp / cos) ** 2, axis=1))
-    sigma = float(np.median(rms) * np.sqrt(9.0 / 6.0))
-    return max(sigma, sigma_min)
+from perception.planes.base import Segmentation
+from perception.planes.line_region_config import LineRegionConfig
+from perception.planes.line_region_geometry import (
+    _MIN_COS,
+    compete_boundaries,
+    estimate_noise,
+    fit_plane_along_rays,
+    nan_median_filter,
+    ray_plane,
+    ray_residuals,
+    ray_residuals_many,
+    sensor_depth,
+)
 
 
 def split_row(points, rays, valid, depth, cfg, sigma):
@@ -294,59 +121,6 @@ def split_row(points, rays, valid, depth, cfg, sigma):
         else:
             out.append((a, b))
     return out
-
-
-def compete_boundaries(labels, normals, offsets, points, rays, shape, iterations=3):
-    """Move labelled pixels to a 4-neighbour's plane when that plane fits them better.
-
-    Pixels next to a crease lie within the noise bound of both planes; the one with the
-    smaller along-ray residual wins.
-
-    Args:
-        labels: Plane index per pixel (N,), -1 for none.
-        normals: (K, 3) plane normals; offsets: (K,) offsets [m] (same frame as points).
-        points: (N, 3) points [m]; rays: (N, 3) unit viewing rays.
-        shape: (rows, cols) of the image.
-        iterations: Rounds of one-pixel moves.
-
-    Returns:
-        New labels (N,).
-    """
-    rows, cols = shape
-    lab = labels.copy()
-
-    def residual(flat, g):
-        return np.abs(ray_residuals_many(points[flat], rays[flat], normals[g], offsets[g]))
-
-    for _ in range(iterations):
-        own = np.flatnonzero(lab >= 0)
-        best_res = np.full(len(lab), np.inf)
-        best_res[own] = residual(own, lab[own])
-        best_lab = lab.copy()
-        grid = lab.reshape(rows, cols)
-        for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-            nb = np.full((rows, cols), -1)
-            nb[max(-dr, 0) : rows + min(-dr, 0), max(-dc, 0) : cols + min(-dc, 0)] = grid[
-                max(dr, 0) : rows + min(dr, 0), max(dc, 0) : cols + min(dc, 0)
-            ]
-            flat = np.flatnonzero(((grid >= 0) & (nb >= 0) & (nb != grid)).reshape(-1))
-            if len(flat) == 0:
-                continue
-            g = nb.reshape(-1)[flat]
-            res = residual(flat, g)
-            better = res < best_res[flat]
-            best_res[flat[better]] = res[better]
-            best_lab[flat[better]] = g[better]
-        if np.array_equal(best_lab, lab):
-            break
-        lab = best_lab
-    return lab
-
-
-def ray_residuals_many(points, rays, normals, offsets) -> np.ndarray:
-    """Along-ray residuals [m] of points (N, 3) to one plane each (normals (N, 3))."""
-    cos = np.maximum(np.abs(np.sum(rays * normals, axis=1)), _MIN_COS)
-    return (np.sum(points * normals, axis=1) - offsets) / cos
 
 
 class _Moments:
@@ -587,3 +361,18 @@ def segment(cloud: PointCloud, config: LineRegionConfig | None = None) -> Segmen
         runtime_s=time.perf_counter() - t0,
         extra={"sigma": sigma, "sigma_raw": sigma_raw, "num_segments": n_seg, "num_seeds": n_seeds},
     )
+
+
+__all__ = [
+    "LineRegionConfig",
+    "compete_boundaries",
+    "estimate_noise",
+    "fit_plane_along_rays",
+    "nan_median_filter",
+    "ray_plane",
+    "ray_residuals",
+    "ray_residuals_many",
+    "segment",
+    "sensor_depth",
+    "split_row",
+]
