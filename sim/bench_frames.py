@@ -14,8 +14,9 @@ How points are labelled:
 - Lidar: ``Sweep.geom_ids`` names the hit geom per beam; the noise-free hit point
   (``ranges_true`` from the true pose) picks the geom's face whose plane is nearest,
   accepted within ``_FACE_TOL`` = 1 cm.
-- Stereo: a segmentation render of the left camera at the capture's state names the geom
-  per pixel; the ground-truth depth point picks the face the same way.
+- Stereo: the scan's look-around views merged into one depth image, as the mission sees it
+  (:func:`sim.scanning.stand_and_scan`); each point's ray from the reference camera is cast
+  against the world and the true hit picks the face the same way (:func:`_stereo_labels`).
 
 Stances: frame 0 is the start pose; frame k >= 1 stands with both feet on tread
 ``k * treads_per_stance`` (climbed with :func:`sim.climb.climb` on the ground truth),
@@ -116,27 +117,57 @@ def _lidar_labels(sweep, faces) -> np.ndarray:
     return labels.reshape(r.shape)[order][:, cols].ravel()
 
 
-def _stereo_labels(rig: StereoRig, data, frame, faces) -> np.ndarray:
-    """Labels of the left image's pixels (row-major), from a segmentation render."""
-    r = rig.renderer
-    r.enable_segmentation_rendering()
-    try:
-        r.update_scene(data, camera=rig.left_id)
-        seg = r.render().copy()
-    finally:
-        r.disable_segmentation_rendering()
-    geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).ravel()
-    pts = frame.gt_cloud().points
-    return label_points(pts, geom, faces)
+def _stereo_labels(model: mujoco.MjModel, data: mujoco.MjData, cloud, faces) -> np.ndarray:
+    """Labels of a (merged) stereo depth image's pixels, row-major, by ray casting.
+
+    Each valid point's ray from the reference camera (``cloud.T_world_camera``; the merged
+    image of :func:`perception.depth_filter.merge_views` is a pinhole image of that camera)
+    is cast against all geoms (a hit on the robot's own body gives -1); the noise-free hit
+    picks the face (:func:`label_points`), whatever the point's own range error, as a
+    per-pixel ground truth does. On a single view this is the pixel's true surface (99.98 %
+    of the labels of a segmentation render agree at the start pose); in a merged image a
+    point seen from another view and hidden from the reference camera gets the surface
+    the reference camera sees (the trunk turns about a vertical axis near the camera, so
+    such points are rare). The world is static, so the rays may be cast at any state.
+    """
+    labels = np.full(len(cloud.points), -1, np.int64)
+    ok = np.flatnonzero(cloud.valid)
+    if len(ok) == 0:
+        return labels
+    cam = np.asarray(cloud.T_world_camera, float)[:3, 3]
+    offset = cloud.points[ok] - cam
+    dirs = offset / np.linalg.norm(offset, axis=1)[:, None]
+    geom = np.full(len(ok), -1, np.int32)
+    dist = np.full(len(ok), -1.0)
+    scratch = mujoco.MjData(model)
+    scratch.qpos[:] = data.qpos
+    mujoco.mj_kinematics(model, scratch)
+    mujoco.mj_multiRay(
+        model,
+        scratch,
+        cam,
+        np.ascontiguousarray(dirs).ravel(),
+        None,
+        1,
+        -1,
+        geom,
+        dist,
+        None,
+        len(ok),
+        50.0,
+    )
+    hit = cam + dirs * np.where(dist >= 0, dist, np.nan)[:, None]
+    lab = label_points(hit, np.where(dist >= 0, geom, -1), faces)
+    labels[ok] = lab
+    return labels
 
 
 def _scan(world, controller, config, rig, rng, name: str) -> LabelledFrame:
     faces = world_faces(world.model, world.data)
-    # Stereo first (as in stand_and_scan; one frame, no look-around: the labels are rendered
-    # at the same state), then the sweep.
-    one = ((0.0, 0.0),)
-    s = stand_and_scan(world, controller, lidar=None, stereo=rig, rng=rng, stereo_views_deg=one)
-    stereo_labels = _stereo_labels(rig, world.data, s.stereo, faces)
+    # Stereo first, as in stand_and_scan and the mission: the rig's look-around views
+    # merged into one depth image; then the sweep.
+    s = stand_and_scan(world, controller, lidar=None, stereo=rig, rng=rng)
+    stereo_labels = _stereo_labels(world.model, world.data, s.clouds["stereo"], faces)
     lidar_scan = stand_and_scan(world, controller, lidar=config.lidar, stereo=None, rng=rng)
     return LabelledFrame(
         name=name,
