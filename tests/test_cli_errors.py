@@ -30,6 +30,10 @@ BAD_SETS = [
     ("walking.single_support_duration=-1", ("walking.single_support_duration", "-1", "[0.1")),
     ("disturbance.force_n=-5", ("disturbance.force_n", "-5", "(0.0,")),
     ("disturbance.bogus=1", ("disturbance.bogus", "unknown key", "force_n")),
+    ("fusion.neighbour_tolerance=-0.05", ("fusion.neighbour_tolerance", "-0.05", ">= 0")),
+    ("fusion.bogus=1", ("fusion.bogus", "unknown key", "neighbour_tolerance")),
+    ("outliers.min_neighbours=0", ("outliers.min_neighbours", "0", "[1, 100]")),
+    ("outliers.distance_floor=abc", ("outliers.distance_floor", "'abc'", "a number")),
     # contradictory settings
     ("fall.upright_tilt_deg=60", ("fall.upright_tilt_deg", "60", "fall.max_tilt_deg")),
     ("lidar.min_range=6", ("lidar.max_range", "5.6", "(6.0")),
@@ -133,3 +137,13 @@ def test_console_script_prints_no_traceback(tmp_path):
         "stairclimb climb: error: stairs.rise=-1.0 is invalid: must be in (0.0, 0.25]"
     ]
     assert not out.exists()
+
+
+def test_fusion_and_outlier_sets_reach_the_run_config():
+    """The sections the mission perceives with are reachable from ``--set``."""
+    from sim.config import load_config
+
+    config = load_config(None, ["fusion.neighbour_tolerance=0.05", "outliers.min_neighbours=3"])
+    assert config.fusion.neighbour_tolerance == 0.05
+    assert config.outliers.min_neighbours == 3
+    assert config.to_dict()["fusion"]["neighbour_tolerance"] == 0.05  # report.json config

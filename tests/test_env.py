@@ -91,3 +91,70 @@ def test_lidar_reset_perceives_like_the_mission():
     assert err["false_steps"] == 0, err
     assert err["steps_found"] >= 5, err  # the first treads in view from the start pose
     assert err["height_cm"][0] < 1.0, err  # registered on the soles, as in the mission
+
+
+def _faulty_scan(prob=0.03, seed=0):
+    """A synthetic nodding-lidar scan of a straight flight (perception.synthetic) with a
+    fraction ``prob`` of its returns replaced by spurious ranges, uniform in 0.02-5.6 m."""
+    from perception.cloud import PointCloud
+    from perception.synthetic import nodding_lidar_scan, straight_stairs
+    from sim.scanning import Scan
+
+    cloud = nodding_lidar_scan(straight_stairs())
+    rng = np.random.default_rng(seed)
+    valid = np.flatnonzero(cloud.valid)
+    bad = rng.choice(valid, size=int(prob * len(valid)), replace=False)
+    dirs = cloud.points[bad] - cloud.origins[bad]
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    points = cloud.points.copy()
+    points[bad] = cloud.origins[bad] + dirs * rng.uniform(0.02, 5.6, size=(len(bad), 1))
+    faulty = PointCloud(points=points, shape=cloud.shape, origins=cloud.origins)
+    return Scan(time_s=0.0, clouds={"lidar": faulty}), len(bad)
+
+
+def test_lidar_reset_perceives_through_the_mission_call_path(monkeypatch):
+    """The env's reset scan and the mission's scan go through one function
+    (sim.scan_perception.perceive_scan): the same scan gives the same fused model, with
+    the outlier filter and the fusion and outlier settings of each config."""
+    import dataclasses
+    import json
+
+    import sim.mission
+    import sim.scanning
+    from perception.fusion import FusionConfig
+    from perception.outliers import OutlierConfig
+    from sim.config import Config
+    from sim.mission import Mission, MissionConfig, MissionReport
+
+    scan, injected = _faulty_scan()
+
+    def fake_stand_and_scan(*args, **kwargs):
+        return scan
+
+    monkeypatch.setattr(sim.scanning, "stand_and_scan", fake_stand_and_scan)
+    monkeypatch.setattr(sim.mission, "stand_and_scan", fake_stand_and_scan)
+    fusion, outliers = FusionConfig(neighbour_tolerance=0.05), OutlierConfig(min_neighbours=3)
+    mission = Mission(Config(seed=0, fusion=fusion, outliers=outliers))
+    try:
+        for on in (True, False):
+            env = StairClimbEnv(
+                EnvConfig(perception="lidar", outlier_filter=on, fusion=fusion, outliers=outliers)
+            )
+            try:
+                env_model = env._scan_model()
+            finally:
+                env.close()
+            mission.config = dataclasses.replace(
+                mission.config, mission=MissionConfig(outlier_filter=on)
+            )
+            mission.model, mission.report = None, MissionReport()
+            assert mission.scan_and_perceive()
+            assert json.dumps(env_model.to_dict()) == json.dumps(mission.model.to_dict())
+            removed = mission.report.scans[0]["outliers_removed"]
+            if on:  # most spurious returns removed (~4 % land on a surface by chance)
+                assert 0.8 * injected <= removed <= 1.2 * injected, (removed, injected)
+                assert len(mission.model.treads) == 5  # the flight's 5 treads below the landing
+            else:
+                assert removed == 0
+    finally:
+        mission.close()

@@ -287,3 +287,74 @@ def test_top_tread_is_checked_against_the_tread_below():
     assert trusted(model, 4, cfg), distrust(model, 4, cfg)
     why = distrust(_moved(model, 4, across=0.15), 4, cfg)
     assert "+0.150 m across" in why, why
+
+
+def test_toe_clearances_do_not_depend_on_the_outline_orientation():
+    """planning.footsteps.tread_edges orients the outline: a clockwise copy of the tread
+    gives the same clearances (1e-9 m) as the counter-clockwise one."""
+    flight = _flight()
+    treads = list(flight.treads)
+    treads[2] = dataclasses.replace(treads[2], polygon=treads[2].polygon[::-1].copy())
+    for model in (flight, dataclasses.replace(flight, treads=tuple(treads))):
+        m = _Stub(model, on=2)
+        m.world = _Feet(left=0.835, right=0.81)
+        gaps = m.toe_clearances()
+        np.testing.assert_allclose([gaps["left"], gaps["right"]], [0.005, 0.03], atol=1e-9)
+
+
+def test_fusion_and_outlier_sections_reach_the_perception_step(monkeypatch):
+    """``--set fusion.*`` / ``outliers.*`` reach the mission's perception call
+    (sim.scan_perception.perceive_scan); ``mission.outlier_filter=false`` passes None."""
+    import sim.mission
+    from sim.config import load_config
+    from sim.mission_report import MissionReport
+    from sim.scanning import Scan
+
+    calls, real = [], sim.mission.perceive_scan
+
+    def spy(clouds, **kwargs):
+        calls.append(kwargs)
+        return real(clouds, **kwargs)
+
+    monkeypatch.setattr(sim.mission, "perceive_scan", spy)
+    monkeypatch.setattr(sim.mission, "stand_and_scan", lambda *a, **k: Scan(time_s=0.0))
+    sets = ["fusion.neighbour_tolerance=0.05", "outliers.min_neighbours=3"]
+    config = load_config(None, sets)
+    assert config.fusion.neighbour_tolerance == 0.05 and config.outliers.min_neighbours == 3
+    mission = Mission(config)
+    try:
+        mission.report = MissionReport()
+        assert not mission.scan_and_perceive()  # no clouds: nothing usable
+        mission.config = load_config(None, [*sets, "mission.outlier_filter=false"])
+        mission.scan_and_perceive()
+    finally:
+        mission.close()
+    assert calls[0]["fusion"] is config.fusion and calls[0]["outliers"] is config.outliers
+    assert calls[1]["fusion"].neighbour_tolerance == 0.05 and calls[1]["outliers"] is None
+    assert calls[0]["T_world_soles"].shape == (2, 4, 4)
+
+
+def test_next_target_choice_names_the_untrusted_tread():
+    """sim.mission_policy.next_target without a mission: the target, the tread that cut
+    it short and the stop reason; the vouched-for next tread is climbed, the one after it
+    still checked."""
+    from sim.mission_policy import next_target
+
+    cfg = MissionConfig()
+    bad = _moved(_flight(n=6), 3, across=0.15)
+    rescans = {}
+    # Three treads a leg from tread 0: tread 3 is looked at again from tread 1.
+    first = next_target(bad, 0, MissionConfig(treads_per_scan=3), rescans)
+    assert (first.target, first.untrusted, first.stop_reason) == (1, 3, "")
+    assert rescans == {}
+    rescans[(2, 3)] = cfg.untrusted_rescans  # rescanned enough from tread 2
+    stop = next_target(bad, 2, cfg, rescans)
+    assert stop.target is None and stop.untrusted == 3
+    assert stop.stop_reason.startswith("stopped on tread 2: tread 3 still untrusted after 2")
+    # Tread 1 low on confidence but fitting both neighbours is climbed; tread 2 (the
+    # goal, trusted) is the target.
+    low = _moved(_flight(n=6), 1, confidence=0.5)
+    messages = []
+    vouched = next_target(low, 0, cfg, {}, messages.append)
+    assert (vouched.target, vouched.untrusted) == (2, None)
+    assert "fits both neighbours" in messages[0]
