@@ -62,17 +62,13 @@ from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
 from perception.stairs_edges import (
     attach_risers,
-    edge_segment,
-    hull_line,
     make_risers,
-    riser_line,
     share_outline_edges,
 )
 from perception.stairs_levels import (
     chain_levels,
-    group_levels,
+    floor_and_levels,
     longest_consistent_run,
-    split_floor,
 )
 from perception.stairs_outline import (
     Level,
@@ -81,6 +77,7 @@ from perception.stairs_outline import (
     gaps_and_extents,
     prepare_outlines,
 )
+from perception.stairs_treads import complete_partial_fronts, edge_lines, tread_record
 from perception.stairs_winders import pool_walking_line
 
 _DEFAULT_CONFIG = StairConfig()
@@ -130,13 +127,11 @@ def reconstruct(
         elif nz <= sin_v:
             vertical.append(p)
 
-    levels = group_levels(horizontal, cfg)
-    if not levels:
+    if not horizontal:
         raise PerceptionError(f"no horizontal plane among {len(planes)} planes")
     # Only the levels above the floor can be treads: the floor's outline (often the hull
     # of many pieces) is never built.
-    floor, above = split_floor(levels, cfg)
-    levels = [levels[i] for i in above]
+    floor, levels = floor_and_levels(horizontal, cfg)
     prepare_outlines(levels)
     batched = sum(len(lv.poly) for lv in levels) <= _MAX_BATCH_VERTICES
     if batched and levels:
@@ -156,51 +151,17 @@ def reconstruct(
     if not chain:
         raise PerceptionError(
             f"no tread among {len(planes)} planes ({len(horizontal)} horizontal, "
-            f"{len(above)} levels above the floor)"
+            f"{len(levels)} levels above the floor)"
         )
     risers = make_risers(vertical, [lv.z for lv in chain], cfg)
     vp_xy = None if viewpoint is None else (float(viewpoint[0]), float(viewpoint[1]))
     front = attach_risers(chain, risers, floor, vp_xy, cfg)
 
-    lines = _edge_lines(chain, front, viewpoint, cfg)
+    lines = edge_lines(chain, front, viewpoint, cfg)
     share_outline_edges(chain, lines, cfg.shared_edge_max_gap, cfg.edge_merge_deg)
-    results = []
-    for k, (lv, e) in enumerate(zip(chain, lines, strict=True)):
-        if e is None:
-            continue
-        line_f, line_b = e[0], e[2]
-        back_riser = front[k + 1] if k + 1 < len(chain) else None
-        f0, f1, far = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
-        b0, b1, _ = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
-        m_f = ((f0[0] + f1[0]) / 2, (f0[1] + f1[1]) / 2)
-        ux, uy = _unit(line_f[0] + line_b[0], line_f[1] + line_b[1])
-        if cfg.walking_line == "extents":
-            # Depth between the edge lines along the walking line (through the middle of
-            # both edges' extents: either edge may be cut short by the view).
-            p_f, p_b = _walking_line(line_f, line_b, (f0, f1), (b0, b1))
-        else:
-            p_f, p_b = m_f, ((b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2)
-        front_width = math.dist(f0, f1)
-        results.append(
-            dict(
-                k=k,
-                level=lv,
-                line_f=line_f,
-                line_b=line_b,
-                f=(f0, f1),
-                b=(b0, b1),
-                m_f=m_f,
-                p_f=p_f,
-                u=(ux, uy),
-                n_f=line_f[:2],
-                depth=(p_b[0] - p_f[0]) * ux + (p_b[1] - p_f[1]) * uy,
-                far=far,
-                width=max(front_width, math.dist(b0, b1)),
-                front_width=front_width,
-                risers=int(front[k] is not None) + int(back_riser is not None),
-                riser=front[k],
-            )
-        )
+    results = [
+        tread_record(k, chain, front, e[0], e[2], cfg) for k, e in enumerate(lines) if e is not None
+    ]
     if not results:
         raise PerceptionError("no tread edge could be found")
     results = _consistent_turns(results, math.radians(cfg.max_turn_deg))
@@ -210,8 +171,10 @@ def reconstruct(
         is_landing = results[-1]["far"] >= cfg.landing_depth_factor * statistics.median(depths)
     else:
         is_landing = results[-1]["far"] >= cfg.landing_min_depth
+    steps = results[:-1] if is_landing else results
+    complete_partial_fronts(steps, chain, front, cfg)
     if cfg.walking_line == "extents":
-        pool_walking_line(results[:-1] if is_landing else results, cfg)
+        pool_walking_line(steps, cfg)
 
     _rises(results, floor, cfg)
     treads = []
@@ -253,111 +216,6 @@ def reconstruct(
             "floor_seen": floor is not None,
         },
     )
-
-
-def _edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> list:
-    """Stage 3: per tread its front and back edge lines (normals along the ascent) and
-    where each comes from, ``[line_f, "riser" | "outline", line_b, "riser" | "outline"]``,
-    or None when no front edge is found.
-
-    The expected ascent comes from the tread's own riser, its neighbours' risers, the
-    neighbours' positions or the viewpoint; without a riser, the outline's side facing
-    against it is the front edge, the side facing the front edge's normal the back edge
-    (when at least ``min_back_fraction`` of the front edge long, else the back edge
-    continues the last turn seen).
-    """
-    n_lv = len(chain)
-    cents = [lv.cxy for lv in chain]
-
-    def toward_tread(k: int) -> tuple[float, float]:
-        r = front[k]
-        s = (cents[k][0] * r.n_xy[0] + cents[k][1] * r.n_xy[1]) - r.c_xy
-        return (r.n_xy[0], r.n_xy[1]) if s > 0 else (-r.n_xy[0], -r.n_xy[1])
-
-    out: list = []
-    last_turn = 0.0  # signed turn from front to back edge of the last tread [rad]
-    for k, lv in enumerate(chain):
-        a0 = None
-        for j in (k, k + 1, k - 1):
-            if 0 <= j < n_lv and front[j] is not None:
-                a0 = toward_tread(j)
-                break
-        if a0 is None:
-            if k + 1 < n_lv:
-                a0 = (cents[k + 1][0] - cents[k][0], cents[k + 1][1] - cents[k][1])
-            elif k > 0:
-                a0 = (cents[k][0] - cents[k - 1][0], cents[k][1] - cents[k - 1][1])
-            elif viewpoint is not None:
-                a0 = (cents[k][0] - float(viewpoint[0]), cents[k][1] - float(viewpoint[1]))
-            else:
-                a0 = (1.0, 0.0)
-        a0 = _unit(*a0)
-        if front[k] is not None:
-            line_f, src_f = riser_line(lv, front[k], toward_tread(k)), "riser"
-        else:
-            hull = hull_line(lv, (-a0[0], -a0[1]), cfg, cfg.edge_search_deg)
-            if hull is None:
-                out.append(None)
-                continue
-            line_f, src_f = (-hull[0], -hull[1], -hull[2]), "outline"
-        back_riser = front[k + 1] if k + 1 < n_lv else None
-        reliable = True
-        if back_riser is not None:
-            line_b, src_b = riser_line(lv, back_riser, line_f), "riser"
-        else:
-            src_b = "outline"
-            hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
-            f0, f1, _ = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
-            if hull is not None and hull[3] >= cfg.min_back_fraction * math.dist(f0, f1):
-                line_b = hull[:3]
-            else:
-                # No trustworthy back side (a partial view): continue the last turn seen.
-                reliable = False
-                c, s_ = math.cos(last_turn), math.sin(last_turn)
-                bx, by = c * line_f[0] - s_ * line_f[1], s_ * line_f[0] + c * line_f[1]
-                line_b = (bx, by, max(bx * x + by * y for x, y in lv.poly_list()))
-        if reliable:
-            last_turn = math.atan2(
-                line_f[0] * line_b[1] - line_f[1] * line_b[0],
-                line_f[0] * line_b[0] + line_f[1] * line_b[1],
-            )
-        out.append([line_f, src_f, line_b, src_b])
-    return out
-
-
-def _walking_line(line_f, line_b, front, back):
-    """Where the walking line crosses the front and back edge lines [m].
-
-    The tread spans the union of its two edges' observed extents across the ascent (each
-    edge may be cut short by the view, on either end); the walking line runs through the
-    middle of that union (for winders, whose radial edges are mirror images about the
-    bisector, the points of equal coordinate across the ascent are at equal radius: the
-    chord of the walking line of :func:`models.staircase.ground_truth`).
-
-    Args:
-        line_f, line_b: Front and back edge lines ``(nx, ny, c)``, normals along the ascent.
-        front, back: The edges' end points ``((x0, y0), (x1, y1))`` [m].
-
-    Returns:
-        ``(p_f, p_b)``: the walking line's points on the front and back line [m].
-    """
-    (fx, fy, cf), (bx, by, cb) = line_f[:3], line_b[:3]
-    ux, uy = _unit(fx + bx, fy + by)
-    dx, dy = -uy, ux
-    ts = [dx * x + dy * y for x, y in (*front, *back)]
-    mid = 0.5 * (min(ts) + max(ts))
-    return _point_on_line(fx, fy, cf, dx, dy, mid), _point_on_line(bx, by, cb, dx, dy, mid)
-
-
-def _unit(x: float, y: float) -> tuple[float, float]:
-    n = math.hypot(x, y) or 1.0
-    return x / n, y / n
-
-
-def _point_on_line(nx, ny, c, dx, dy, t):
-    """The point q of the line ``n . q = c`` with ``d . q = t`` (``d`` not along ``n``)."""
-    det = nx * dy - ny * dx
-    return ((c * dy - t * ny) / det, (t * nx - c * dx) / det)
 
 
 def _consistent_turns(results: list[dict], max_turn: float) -> list[dict]:

@@ -73,6 +73,10 @@ class StairConfig:
     """A tread's back side and the next tread's front side, both taken from their
     outlines, closer than this are one edge: both take the line midway [m] (each outline
     is pushed out by the range noise, one forwards, the other backwards)."""
+    partial_depth_fraction: float = 0.75
+    """A tread with its front from the outline and its back from a riser, shallower than
+    this fraction of the median depth of the treads with both risers, has its front out
+    of view: the front edge is put at that median depth (:mod:`perception.stairs_treads`)."""
     edge_merge_deg: float = 8.0
     """Hull edges within this angle of each other form one straight side [deg]."""
     floor_height: float | None = 0.0
@@ -140,6 +144,10 @@ class StairConfig:
                 raise ConfigError(f"stairs.{name}", v, "a finite number > 0")
         if self.max_rise <= self.min_rise:
             raise ConfigError("stairs.max_rise", self.max_rise, f"> min_rise={self.min_rise}")
+        if not 0.0 <= self.partial_depth_fraction < 1.0:
+            raise ConfigError(
+                "stairs.partial_depth_fraction", self.partial_depth_fraction, "in [0, 1)"
+            )
         if not 0.0 < self.min_back_fraction <= 1.0:
             raise ConfigError("stairs.min_back_fraction", self.min_back_fraction, "in (0, 1]")
         if not 0.0 < self.rise_regularity < 1.0:

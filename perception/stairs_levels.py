@@ -22,6 +22,8 @@ from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines
 
 def group_levels(horizontal: list[Plane], cfg: StairConfig) -> list[Level]:
     """Stage 2: group by height, then by xy contact within a height group."""
+    if not horizontal:
+        return []
     horizontal = sorted(horizontal, key=lambda p: float(p.centroid[2]))
     singles = [Level([p]) for p in horizontal]
     groups: list[list[int]] = []
@@ -73,6 +75,29 @@ def _find(parent: dict[int, int], i: int) -> int:
         parent[i] = parent[parent[i]]
         i = parent[i]
     return i
+
+
+def floor_and_levels(horizontal: list[Plane], cfg: StairConfig) -> tuple[Level | None, list[Level]]:
+    """Stage 2 with the floor split off: the floor level (if seen) and the levels above it.
+
+    With a known ``floor_height`` every horizontal plane within ``level_tolerance`` of it is
+    one floor level (its pieces are not grouped by contact: the floor is never a tread and
+    its outline is never built), and only the planes above it are grouped; otherwise
+    :func:`group_levels` then :func:`split_floor`.
+    """
+    if cfg.floor_height is None:
+        levels = group_levels(horizontal, cfg)
+        floor, above = split_floor(levels, cfg)
+        return floor, [levels[i] for i in above]
+    fh, tol = cfg.floor_height, cfg.level_tolerance
+    z = [float(p.centroid[2]) for p in horizontal]
+    on_floor = [p for p, zz in zip(horizontal, z, strict=True) if abs(zz - fh) <= tol]
+    if not on_floor:
+        return None, group_levels([p for p, zz in zip(horizontal, z, strict=True) if zz > fh], cfg)
+    floor = Level(on_floor)
+    top = floor.z + tol
+    levels = group_levels([p for p, zz in zip(horizontal, z, strict=True) if zz > top], cfg)
+    return floor, [lv for lv in levels if lv.z > top]
 
 
 def split_floor(levels: list[Level], cfg: StairConfig) -> tuple[Level | None, list[int]]:
@@ -134,4 +159,10 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     return chain[longest_consistent_run(ok)]
 
 
-__all__ = ["chain_levels", "group_levels", "longest_consistent_run", "split_floor"]
+__all__ = [
+    "chain_levels",
+    "floor_and_levels",
+    "group_levels",
+    "longest_consistent_run",
+    "split_floor",
+]

@@ -154,25 +154,41 @@ def prepare_outlines(levels: list[Level]) -> None:
     E = W - V
     length = np.hypot(E[:, 0], E[:, 1])
     area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
-    redo = [False] * L
-    if area.min() < 0 or length.min() < 1e-9:
-        # Rare: clockwise or repeated vertices. Fix those outlines and redo only them.
-        for k, lv in enumerate(levels):
-            sl = slice(start[k], start[k] + count[k])
-            keep = length[sl] > 1e-9
-            if not keep.all() and keep.sum() >= 3:
-                lv.poly, redo[k] = lv.poly[keep], True
-            if area[k] < 0:
-                lv.poly, redo[k] = lv.poly[::-1], True
+    short = length < 1e-9
+    if area.min() < 0 or short.any():
+        # Clockwise or repeated vertices (rare): fix those outlines, then redo all at once.
+        bad = np.flatnonzero((area < 0) | np.logical_or.reduceat(short, start)).tolist()
+        for k in bad:
+            lv = levels[k]
+            keep = ~short[start[k] : start[k] + count[k]]
+            poly = lv.poly[keep] if keep.sum() >= 3 else lv.poly
+            lv.poly = poly[::-1] if area[k] < 0 else poly
+            if np.hypot(*(np.roll(lv.poly, -1, 0) - lv.poly).T).min() < 1e-9:
+                return _prepare_each(levels)
+        return prepare_outlines(levels)
     N = E[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
     bounds = np.append(start, len(V)).tolist()
     for k, lv in enumerate(levels):
-        if not redo[k]:
-            lo, hi = bounds[k], bounds[k + 1]
-            lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
-            lv._edge_lists = None
-    if any(redo):
-        prepare_outlines([lv for lv, r in zip(levels, redo, strict=True) if r])
+        lo, hi = bounds[k], bounds[k + 1]
+        lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
+        lv._edge_lists = None
+
+
+def _prepare_each(levels: list[Level]) -> None:
+    """:func:`prepare_outlines` one level at a time, dropping every repeated vertex."""
+    for lv in levels:
+        poly = lv.poly
+        while len(poly) > 3:
+            e = np.roll(poly, -1, 0) - poly
+            keep = np.hypot(e[:, 0], e[:, 1]) >= 1e-9
+            if keep.all() or keep.sum() < 3:
+                break
+            poly = poly[keep]
+        lv.poly = poly
+        e = np.roll(poly, -1, 0) - poly
+        length = np.hypot(e[:, 0], e[:, 1])
+        lv.edges, lv.lengths = e, length
+        lv.normals = e[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
 
 
 def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -55,6 +55,11 @@ def winder_runs(results: list[dict], cfg: StairConfig) -> list[list[int]]:
     return runs
 
 
+def _unit(x: float, y: float) -> tuple[float, float]:
+    n = math.hypot(x, y) or 1.0
+    return x / n, y / n
+
+
 def _axis(lines) -> tuple[float, float] | None:
     """Least-squares intersection of lines ``(nx, ny, c)``; None when they are parallel."""
     a = b = d = e = f = 0.0
@@ -92,13 +97,26 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
     """
     for run in winder_runs(results, cfg):
         rs = [results[i] for i in run]
-        axis = _axis([ln for r in rs for ln in (r["line_f"][:3], r["line_b"][:3])])
+        seen = [r for r in rs if not r.get("partial")]
+        if not seen:
+            continue
+        axis = _axis([ln for r in seen for ln in (r["line_f"][:3], r["line_b"][:3])])
         if axis is None:
             continue
-        ends = [p for r in rs for p in (*r["f"], *r["b"])]
+        ends = [p for r in seen for p in (*r["f"], *r["b"])]
         radii = [math.dist(p, axis) for p in ends]
         radius = 0.5 * (min(radii) + max(radii))
+        turn = sorted(_turn(r["line_f"], r["line_b"]) for r in seen)[len(seen) // 2]
         for r in rs:
+            if r.get("partial"):
+                # Front out of view: the back edge turned back by the run's turn about the
+                # axis (the distance of a line from the axis is kept).
+                nx, ny, c = r["line_b"]
+                cs, sn = math.cos(-turn), math.sin(-turn)
+                fx, fy = cs * nx - sn * ny, sn * nx + cs * ny
+                h = c - (nx * axis[0] + ny * axis[1])
+                r["line_f"] = (fx, fy, fx * axis[0] + fy * axis[1] + h)
+                r["u"] = _unit(fx + nx, fy + ny)
             off = max(
                 abs(ln[2] - ln[0] * axis[0] - ln[1] * axis[1]) for ln in (r["line_f"], r["line_b"])
             )
