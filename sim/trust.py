@@ -7,10 +7,10 @@ position: a rise off the median rise (a missed or false step, a height error), a
 not one median going from its neighbours' along or across their mean ascent (a displaced
 outline: with lidar outliers or a large pose error single scans put treads 10-30 cm off,
 docs/robustness.md), or an outline overlapping a neighbour's. The thresholds are fields
-of :class:`sim.mission.MissionConfig` (``min_tread_confidence`` 0.7, ``width_tolerance``
-0.05 m, ``depth_tolerance`` 0.15, ``rise_tolerance`` 0.15, ``position_tolerance``
-0.08 m, ``max_overlap`` 0.35); the papers have no such rule (Oßwald et al. 2011 climb
-every reconstructed step).
+of :class:`sim.mission_config.MissionConfig` (``min_tread_confidence`` 0.7,
+``width_tolerance`` 0.05 m, ``depth_tolerance`` 0.15, ``rise_tolerance`` 0.15,
+``position_tolerance`` 0.08 m, ``max_overlap`` 0.35); the papers have no such rule
+(Oßwald et al. 2011 climb every reconstructed step).
 
 Geometry: the centre check is :func:`perception.tread_pairs.centre_fits`, the rule the
 fusion uses too (``(along, across)`` of :func:`perception.tread_pairs.pair_offsets` is
@@ -31,7 +31,7 @@ from models.geometry import StairModel, Tread
 from perception.tread_pairs import centre_fits, containment, pair_offsets
 
 if TYPE_CHECKING:
-    from sim.mission import MissionConfig
+    from sim.mission_config import MissionConfig
 
 
 def _pair_problem(
