@@ -15,16 +15,32 @@ integer coordinates, OpenCV convention). Ground-truth planar depth is the linear
 buffer of the left camera; the background renders at the far plane (``zfar * extent``,
 60 m for the default scene) and is masked to NaN.
 
-SGBM settings: smoothness penalties ``P1 = 8 * 3 * blockSize^2`` and
-``P2 = 32 * 3 * blockSize^2`` for disparity changes of 1 and > 1 px between neighbours
-(OpenCV's suggestion for 3-channel input; matching runs on grayscale, so this is 3x the
-1-channel suggestion: a smoother disparity map), block 5 px, uniqueness ratio 10 %,
-speckle window 100 px with range 2, left-right check 1 px, 112 disparities (depths down
-to 0.37 m: the robot's hands at the image bottom are at ~0.42 m). The images are padded on
-the left by ``num_disparities`` columns before matching (``pad_left``) so the left border
-strip, which SGBM cannot match, lies in the padding; matches whose block then reaches
-into the padding (``u - d - blockSize / 2 < 0``: the point is outside the right view) are
-dropped, since they were made against the replicated border column.
+SGBM settings: full 8-path aggregation (OpenCV ``MODE_HH``; Hirschmüller 2008, Sec. 3.1,
+asks for at least 8 paths), smoothness penalties ``P1 = 8 * blockSize^2`` and
+``P2 = 32 * blockSize^2`` for disparity changes of 1 and > 1 px between neighbours (OpenCV's
+suggestion for 1-channel input: matching runs on grayscale), block 5 px, uniqueness ratio
+10 %, speckle window 100 px with range 2, left-right check 1 px, 112 disparities (depths
+down to 0.37 m: the robot's hands at the image bottom are at ~0.42 m). The images are
+padded on the left by ``num_disparities`` columns before matching (``pad_left``) so the
+left border strip, which SGBM cannot match, lies in the padding; matches whose block then
+reaches into the padding (``u - d - blockSize / 2 < 0``: the point is outside the right
+view) are dropped, since they were made against the replicated border column.
+
+Why these two choices (measured against the rendered depth, start pose, issue #6): OpenCV's
+single-pass modes (``sgbm``: 5 paths, ``3way``) aggregate only paths coming from above and
+the sides. On a tread or the floor the disparity grows row by row downwards, so paths from
+above pull it towards the smaller disparities of the rows above: ``3way`` gave -0.09 to
+-0.16 px on treads 0-5 (depth 0.5-1.0 cm too far at 1.3-2 m), ``sgbm`` -0.26 to -0.37 px,
+and both change sign when the images are flipped upside down; ``hh`` gives +0.02 to
++0.04 px and is flip-invariant. The camera model is not the cause: SGBM on a right image
+synthesised from the left one with the rendered right depth and ``Z = f B / d`` shows the
+same bias. With the 3-channel penalties (3x larger) the strong smoothing rounds the
+creases into a ramp across each tread (its front 3-9 mm low, its back 8-14 mm high,
+normals tilted 1-3 deg forward, which the support-plane registration then turned into a
+scan tilt); with the 1-channel ones the treads are flat within ~2-4 mm except the last
+few cm at the crease. Cost: ~250 ms CPU per 640 x 480 frame for ``hh`` against ~85 ms for
+``3way`` (``time.process_time``, median of 3); disparity error 1.4826 MAD 0.17 px against
+0.26 px.
 
 Sensor fault (``blank_view``, off by default): one view is replaced by a uniform grey
 image before matching (a covered, failed or fully saturated camera, or a scene without
@@ -77,9 +93,10 @@ class StereoConfig:
     """Disparity search range, a positive multiple of 16 [px]."""
     block_size: int = 5
     """Matching block size, odd, in [1, 11] [px]."""
-    p1: int = 8 * 3 * 5**2
-    """SGBM penalty for disparity changes of 1 px between neighbours."""
-    p2: int = 32 * 3 * 5**2
+    p1: int = 8 * 5**2
+    """SGBM penalty for disparity changes of 1 px between neighbours (OpenCV's 8 cn b^2
+    for cn = 1 channel, block b = 5)."""
+    p2: int = 32 * 5**2
     """SGBM penalty for larger disparity changes; must exceed ``p1``."""
     uniqueness_ratio: int = 10
     """Best match must beat the second best by this margin [%]."""
@@ -89,8 +106,10 @@ class StereoConfig:
     """Disparity variation within a connected blob [px]."""
     disp12_max_diff: int = 1
     """Left-right consistency tolerance [px]; -1 disables the check."""
-    mode: Literal["sgbm", "hh", "3way"] = "3way"
-    """OpenCV SGBM variant (3way: 8 directions at low cost)."""
+    mode: Literal["sgbm", "hh", "3way"] = "hh"
+    """OpenCV SGBM variant: ``hh`` aggregates 8 paths (two passes); ``sgbm`` (5 paths) and
+    ``3way`` use only paths from above and the sides, which biases the disparity of
+    ground-like surfaces low by 0.1-0.4 px (module docstring)."""
     pad_left: bool = True
     """Pad the images on the left so the border strip of width num_disparities is matched."""
     max_depth: float = 10.0

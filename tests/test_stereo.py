@@ -14,6 +14,7 @@ import pytest  # noqa: E402
 
 from models.errors import ConfigError  # noqa: E402
 from models.scene import compile_scene, start_data  # noqa: E402
+from models.staircase import StairSpec, ground_truth  # noqa: E402
 from sim.stereo import (  # noqa: E402
     StereoConfig,
     StereoRig,
@@ -94,6 +95,39 @@ def test_ground_truth_depth_puts_floor_at_z0(stairs_frame):
     assert np.median(d) < 0.02
     assert stereo.shape == (480, 640)
     np.testing.assert_array_equal(stereo.T_world_camera, frame.T_world_camera)
+
+
+def _tread_pixels(frame, tread, tol: float = 0.003, margin: float = 0.03) -> np.ndarray:
+    """Left-image pixels whose rendered depth lands on ``tread`` (within ``tol`` [m] of
+    its height, ``margin`` [m] inside its outline), (H, W) bool."""
+    pts = frame.gt_cloud().points
+    on = np.isfinite(pts[:, 2]) & (np.abs(pts[:, 2] - tread.height) < tol)
+    idx = np.flatnonzero(on)
+    inside = [tread.contains_xy(pts[i], margin) for i in idx]
+    mask = np.zeros(len(pts), dtype=bool)
+    mask[idx[np.asarray(inside, dtype=bool)]] = True
+    return mask.reshape(frame.gt_depth.shape)
+
+
+def test_tread_disparity_is_unbiased(stairs_frame):
+    """Issue #6: on treads 0-4 (1.3-1.9 m) the median SGBM disparity error against the
+    rendered depth is within 0.06 px (0.3-0.5 cm of depth; measured +0.01 to +0.04 px),
+    and matching the images upside down gives the same disparities within 0.02 px (8-path
+    aggregation; OpenCV's 5-path and 3-way modes measured -0.09 to -0.37 px here and the
+    opposite sign flipped)."""
+    model, frame, _ = stairs_frame
+    truth = ground_truth(StairSpec())
+    f, b = frame.intrinsics[0], frame.baseline
+    with StereoRig(model) as rig:
+        flipped = rig.disparity(frame.left[::-1].copy(), frame.right[::-1].copy())[::-1]
+    for tread in truth.treads[:5]:
+        pix = _tread_pixels(frame, tread) & np.isfinite(frame.disparity) & np.isfinite(flipped)
+        assert pix.sum() > 2000, (tread.index, pix.sum())
+        true = f * b / frame.gt_depth[pix]
+        bias = float(np.median(frame.disparity[pix] - true))
+        bias_flipped = float(np.median(flipped[pix] - true))
+        np.testing.assert_allclose(bias, 0.0, atol=0.06, err_msg=f"tread {tread.index}")
+        np.testing.assert_allclose(bias_flipped, bias, atol=0.02, err_msg=f"tread {tread.index}")
 
 
 def test_camera_model_matches_model():
