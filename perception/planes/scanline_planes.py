@@ -39,9 +39,10 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
 
     Returns:
         (members, bounds, centroids (K, 3), covariances (K, 3, 3) [m^2], viewpoints (K, 3),
-        labels (N,) int32): ``members[bounds[k]:bounds[k + 1]]`` are the cloud indices
-        (ascending) of kept plane k; the viewpoint is the mean origin of every
-        ``len // 64``-th inlier (zeros without origins); labels index the kept planes.
+        labels (N,) int32, X, Y, Z): ``members[bounds[k]:bounds[k + 1]]`` are the cloud
+        indices (ascending) of kept plane k; the viewpoint is the mean origin of every
+        ``len // 64``-th inlier (zeros without origins); labels index the kept planes;
+        ``X, Y, Z`` are the members' coordinates [m] (contiguous, for the hulls).
     """
     count = np.zeros(num, np.int64)
     for k in lab:
@@ -61,6 +62,7 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
         bounds[k + 1] += bounds[k]
     fill = bounds[:-1].copy()
     members = np.empty(bounds[K], np.int64)
+    X, Y, Z = np.empty(bounds[K]), np.empty(bounds[K]), np.empty(bounds[K])
     labels = np.full(points.shape[0], -1, np.int32)
     sums = np.zeros((K, 3))
     for p in range(len(lab)):
@@ -68,12 +70,15 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
             k = plane_of_label[lab[p]]
             if k >= 0:
                 i = idx[p]
-                members[fill[k]] = i
-                fill[k] += 1
+                px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+                f = fill[k]
+                members[f] = i
+                X[f], Y[f], Z[f] = px, py, pz
+                fill[k] = f + 1
                 labels[i] = k
-                sums[k, 0] += points[i, 0]
-                sums[k, 1] += points[i, 1]
-                sums[k, 2] += points[i, 2]
+                sums[k, 0] += px
+                sums[k, 1] += py
+                sums[k, 2] += pz
     centroids = np.zeros((K, 3))
     covs = np.zeros((K, 3, 3))
     views = np.zeros((K, 3))
@@ -82,8 +87,7 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
         cx, cy, cz = sums[k, 0] / n, sums[k, 1] / n, sums[k, 2] / n
         sxx = sxy = sxz = syy = syz = szz = 0.0
         for t in range(bounds[k], bounds[k + 1]):
-            i = members[t]
-            dx, dy, dz = points[i, 0] - cx, points[i, 1] - cy, points[i, 2] - cz
+            dx, dy, dz = X[t] - cx, Y[t] - cy, Z[t] - cz
             sxx += dx * dx
             sxy += dx * dy
             sxz += dx * dz
@@ -103,7 +107,7 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
                 vn += 1
             for a in range(3):
                 views[k, a] /= vn
-    return members, bounds, centroids, covs, views, labels
+    return members, bounds, centroids, covs, views, labels, X, Y, Z
 
 
 @njit(cache=True, error_model="numpy")
@@ -115,14 +119,35 @@ def _cross(ox, oy, ax, ay, bx, by):
 def hull(points, members, normal, offset):
     """Convex hull of ``points[members]`` projected on the plane: (K, 3), counter-clockwise.
 
+    The points gathered into coordinate arrays, then :func:`hull_xyz`.
+    """
+    n = len(members)
+    X, Y, Z = np.empty(n), np.empty(n), np.empty(n)
+    for t in range(n):
+        i = members[t]
+        X[t], Y[t], Z[t] = points[i, 0], points[i, 1], points[i, 2]
+    return hull_xyz(X, Y, Z, normal, offset, np.empty(n, np.bool_))
+
+
+@njit(cache=True, error_model="numpy")
+def hull_xyz(X, Y, Z, normal, offset, inside):
+    """Convex hull of the points ``(X, Y, Z)`` projected on the plane: (K, 3), counter-clockwise.
+
     Same projection and in-plane basis ``(u, v)`` as :func:`base.hull_polygon` (in-plane
     coordinates as ``p . u``, equal to ``proj(p) . u`` since ``u`` is orthogonal to the
     normal). The octagon of the extreme points in 8 directions is taken over a subsample
     (about 256 of the points): its vertices are points of the set, so a point strictly
-    inside it is strictly inside the hull and is discarded in the same pass that projects
-    it; the hull of the survivors is the hull of all points.
+    inside it is strictly inside the hull and is discarded; the hull of the survivors is the
+    hull of all points. The inside test runs on the contiguous coordinate arrays without
+    loop-carried state (so that it compiles to SIMD code), then the survivors are
+    gathered.
+
+    Args:
+        X, Y, Z: Coordinates of the points [m], (n,) each.
+        normal, offset: The plane ``normal . p = offset`` [m].
+        inside: (n,) bool scratch.
     """
-    n = len(members)
+    n = len(X)
     nx, ny, nz = normal[0], normal[1], normal[2]
     if abs(nx) < 0.9:
         ax, ay, az = 1.0, 0.0, 0.0
@@ -138,8 +163,7 @@ def hull(points, members, normal, offset):
     ov = np.empty(8)
     best = np.full(8, -np.inf)
     for t in range(0, n, max(1, n // 256)):
-        i = members[t]
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        px, py, pz = X[t], Y[t], Z[t]
         u = px * ux + py * uy + pz * uz
         v = px * vx + py * vy + pz * vz
         for k in range(8):
@@ -178,20 +202,16 @@ def hull(points, members, normal, offset):
     if edges < 3:  # degenerate octagon: nothing is strictly inside
         for k in range(8):
             A[k], B[k], C[k] = 0.0, 0.0, np.inf
-    # One pass: project every point, keep those not strictly inside the octagon
-    # (branch-free over the 8 edges; an unused edge slot is A = B = 0 > C = -inf).
-    keep = np.empty(n, np.int64)
-    uv = np.empty((n, 2))
-    nk = 0
+    # Inside test of every point (branch-free over the 8 edges; an unused edge slot is
+    # A = B = 0 > C = -inf): no state carried between iterations, so it vectorizes.
     a0, a1, a2, a3, a4, a5, a6, a7 = A[0], A[1], A[2], A[3], A[4], A[5], A[6], A[7]
     b0, b1, b2, b3, b4, b5, b6, b7 = B[0], B[1], B[2], B[3], B[4], B[5], B[6], B[7]
     c0, c1, c2, c3, c4, c5, c6, c7 = C[0], C[1], C[2], C[3], C[4], C[5], C[6], C[7]
     for t in range(n):
-        i = members[t]
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        px, py, pz = X[t], Y[t], Z[t]
         u = px * ux + py * uy + pz * uz
         v = px * vx + py * vy + pz * vz
-        inside = (
+        inside[t] = (
             (a0 * u + b0 * v > c0)
             & (a1 * u + b1 * v > c1)
             & (a2 * u + b2 * v > c2)
@@ -201,9 +221,20 @@ def hull(points, members, normal, offset):
             & (a6 * u + b6 * v > c6)
             & (a7 * u + b7 * v > c7)
         )
-        keep[nk] = t
-        uv[nk, 0], uv[nk, 1] = u, v
-        nk += np.int64(not inside)
+    # The survivors' projections (the same expressions, so the same values).
+    nk = 0
+    for t in range(n):
+        nk += np.int64(not inside[t])
+    keep = np.empty(nk, np.int64)
+    uv = np.empty((nk, 2))
+    nk = 0
+    for t in range(n):
+        if not inside[t]:
+            px, py, pz = X[t], Y[t], Z[t]
+            keep[nk] = t
+            uv[nk, 0] = px * ux + py * uy + pz * uz
+            uv[nk, 1] = px * vx + py * vy + pz * vz
+            nk += 1
     # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v).
     order = np.argsort(uv[:nk, 0])
     for t in range(1, nk):  # ties in u (exact data): insertion sort by v
@@ -262,21 +293,37 @@ def hull(points, members, normal, offset):
         h = 2
     out = np.empty((h, 3))
     for t in range(h):
-        i = members[keep[chain[t]]]
-        d = points[i, 0] * nx + points[i, 1] * ny + points[i, 2] * nz - offset
-        for a in range(3):
-            out[t, a] = points[i, a] - d * normal[a]
+        i = keep[chain[t]]
+        px, py, pz = X[i], Y[i], Z[i]
+        d = px * nx + py * ny + pz * nz - offset
+        out[t, 0] = px - d * nx
+        out[t, 1] = py - d * ny
+        out[t, 2] = pz - d * nz
     return out
 
 
 @njit(cache=True, error_model="numpy")
 def hulls(points, members, bounds, normals, offsets):
     """:func:`hull` of every plane: vertices (P, 3) [m] concatenated, and their bounds."""
+    N = len(members)
+    X, Y, Z = np.empty(N), np.empty(N), np.empty(N)
+    for t in range(N):
+        i = members[t]
+        X[t], Y[t], Z[t] = points[i, 0], points[i, 1], points[i, 2]
+    return hulls_xyz(X, Y, Z, bounds, normals, offsets)
+
+
+@njit(cache=True, error_model="numpy")
+def hulls_xyz(X, Y, Z, bounds, normals, offsets):
+    """:func:`hull_xyz` of every plane (points ``bounds[k]:bounds[k + 1]`` of the coordinate
+    arrays): vertices (P, 3) [m] concatenated, and their bounds."""
     K = len(bounds) - 1
     vb = np.zeros(K + 1, np.int64)
-    out = np.empty((len(members) + 2 * K, 3))  # a hull has at most max(n, 2) vertices
+    out = np.empty((len(X) + 2 * K, 3))  # a hull has at most max(n, 2) vertices
+    inside = np.empty(len(X), np.bool_)
     for k in range(K):
-        poly = hull(points, members[bounds[k] : bounds[k + 1]], normals[k], offsets[k])
+        b0, b1 = bounds[k], bounds[k + 1]
+        poly = hull_xyz(X[b0:b1], Y[b0:b1], Z[b0:b1], normals[k], offsets[k], inside[b0:b1])
         vb[k + 1] = vb[k] + poly.shape[0]
         out[vb[k] : vb[k + 1]] = poly
     return out[: vb[K]].copy(), vb
@@ -299,7 +346,7 @@ def build_planes(points, idx, lab, num, origins, min_points):
         (planes in label order, labels (N,) int32 indexing them, -1 for none).
     """
     orig = np.zeros((0, 3)) if origins is None else np.ascontiguousarray(origins, np.float64)
-    members, bounds, centroids, covs, views, labels = plane_arrays(
+    members, bounds, centroids, covs, views, labels, X, Y, Z = plane_arrays(
         points, orig, idx, lab, num, min_points
     )
     if len(centroids) == 0:
@@ -313,7 +360,7 @@ def build_planes(points, idx, lab, num, origins, min_points):
         flip = normals[:, 2] < 0
     normals = np.where(flip[:, None], -normals, normals)
     offsets = np.where(flip, -offsets, offsets)
-    polygons, vb = hulls(points, members, bounds, normals, offsets)
+    polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0]).tolist()
     b, v, off = bounds.tolist(), vb.tolist(), offsets.tolist()
