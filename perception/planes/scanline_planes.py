@@ -329,6 +329,36 @@ def hulls_xyz(X, Y, Z, bounds, normals, offsets):
     return out[: vb[K]].copy(), vb
 
 
+@njit(cache=True, error_model="numpy")
+def orient(centroids, covs, views, towards_views):
+    """Normals (K, 3), offsets (K,) [m] and eigenvalues (K, 3) [m^2] of the planes.
+
+    The eigen-decomposition of each covariance by LAPACK (``np.linalg.eigh``, as
+    :func:`base.fit_plane`), the normal (eigenvector of the smallest eigenvalue) turned
+    towards the plane's viewpoint when ``towards_views``, else upwards (+z), as
+    :func:`base.make_plane`; one compiled loop instead of batched numpy calls.
+    """
+    K = centroids.shape[0]
+    normals = np.empty((K, 3))
+    offsets = np.empty(K)
+    eigvals = np.empty((K, 3))
+    for k in range(K):
+        w, V = np.linalg.eigh(covs[k])
+        nx, ny, nz = V[0, 0], V[1, 0], V[2, 0]
+        cx, cy, cz = centroids[k, 0], centroids[k, 1], centroids[k, 2]
+        off = nx * cx + ny * cy + nz * cz
+        if towards_views:
+            flip = nx * (views[k, 0] - cx) + ny * (views[k, 1] - cy) + nz * (views[k, 2] - cz) < 0
+        else:
+            flip = nz < 0
+        if flip:
+            nx, ny, nz, off = -nx, -ny, -nz, -off
+        normals[k, 0], normals[k, 1], normals[k, 2], offsets[k] = nx, ny, nz, off
+        for a in range(3):
+            eigvals[k, a] = w[a]
+    return normals, offsets, eigvals
+
+
 def build_planes(points, idx, lab, num, origins, min_points):
     """:class:`Plane` objects of the labelled points, as :func:`base.make_plane` builds them.
 
@@ -351,15 +381,7 @@ def build_planes(points, idx, lab, num, origins, min_points):
     )
     if len(centroids) == 0:
         return [], labels
-    eigvals, eigvecs = np.linalg.eigh(covs)
-    normals = eigvecs[:, :, 0]
-    offsets = np.einsum("ij,ij->i", normals, centroids)
-    if origins is not None:
-        flip = np.einsum("ij,ij->i", normals, views - centroids) < 0
-    else:
-        flip = normals[:, 2] < 0
-    normals = np.where(flip[:, None], -normals, normals)
-    offsets = np.where(flip, -offsets, offsets)
+    normals, offsets, eigvals = orient(centroids, covs, views, origins is not None)
     polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0]).tolist()
