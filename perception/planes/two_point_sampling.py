@@ -14,9 +14,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from perception.planes.two_point_config import TwoPointConfig
+from perception.planes.two_point_local import bounds_of, voxel_keys
+from perception.planes.two_point_neighbour_kernels import grid_centroids, nearest_in_cells
 from perception.planes.two_point_voxel_kernels import best_candidate
 
 _SCORE_VECTORS = 1000  # vectors of V that score the RANSAC candidates (ours) [-]
@@ -37,14 +38,40 @@ def voxel_centroids(points: np.ndarray, size: float) -> np.ndarray:
     Returns:
         (M, 3) centroids [m], ordered by voxel key.
     """
-    keys = np.floor(points / size).astype(np.int64)
-    keys -= keys.min(axis=0)
-    dims = keys.max(axis=0) + 1
-    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, inverse = np.unique(flat, return_inverse=True)
-    counts = np.bincount(inverse)
-    sums = np.stack([np.bincount(inverse, weights=points[:, k]) for k in range(3)], axis=1)
-    return sums / counts[:, None]
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    return grid_centroids(np.ascontiguousarray(points, dtype=np.float64), float(size))
+
+
+def nearest_within(
+    query: np.ndarray, centres: np.ndarray, k: int, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest ``centres`` of each query point closer than ``radius``.
+
+    The answer of ``scipy.spatial.cKDTree(centres).query(query, k=k,
+    distance_upper_bound=radius)`` (distances ascending, ``inf`` and index
+    ``len(centres)`` beyond the neighbours found), from a grid of cells ``radius`` wide
+    (:func:`~perception.planes.two_point_neighbour_kernels.nearest_in_cells`).
+
+    Args:
+        query: (Q, 3) points [m].
+        centres: (M, 3) points searched [m], M >= 1.
+        k: Neighbours per query point.
+        radius: Upper bound on the distance (exclusive) [m].
+
+    Returns:
+        (dist (Q, k) [m], index (Q, k) into ``centres``).
+    """
+    query = np.ascontiguousarray(query, dtype=np.float64)
+    centres = np.ascontiguousarray(centres, dtype=np.float64)
+    lower, upper = bounds_of(query, centres)
+    ckeys, _ = voxel_keys(centres, radius, (lower, upper))
+    qkeys, offsets = voxel_keys(query, radius, (lower, upper))
+    # The block offsets with dk = -1 (di, dj = -1, 0, 1): each starts a run of three keys.
+    steps = offsets[0::3] + 1
+    return nearest_in_cells(
+        query, qkeys, np.argsort(qkeys), centres, ckeys, np.argsort(ckeys), steps, lower, k, radius
+    )
 
 
 def sample_difference_vectors(
@@ -76,10 +103,9 @@ def sample_difference_vectors(
     )
     if len(q) < 2:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
-    tree = cKDTree(q)
     first = pool[rng.integers(0, len(pool), size=config.num_vectors)]
     k = min(config.neighbour_k, len(q))
-    dist, nbr = tree.query(points[first], k=max(k, 2), distance_upper_bound=config.neighbour_max)
+    dist, nbr = nearest_within(points[first], q, max(k, 2), config.neighbour_max)
     ok = np.isfinite(dist) & (dist >= config.neighbour_min)
     score = np.where(ok, rng.random(ok.shape), -1.0)
     pick = score.argmax(axis=1)

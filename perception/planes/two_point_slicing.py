@@ -168,32 +168,20 @@ def group_medians(values: np.ndarray, group: np.ndarray, num: int, cap: float) -
 def _basis(normal: np.ndarray) -> np.ndarray:
     """(3, 2) orthonormal in-plane basis of a plane with unit ``normal``."""
     n0, n1, n2 = (float(v) for v in normal)
-    # u = n x a with a = x (or y when n is near x), then v = n x u, written out (np.cross
-    # costs more than the slicing pass on small inputs).
-    u = np.array([0.0, n2, -n1]) if abs(n0) < 0.9 else np.array([-n2, 0.0, n0])
-    u /= np.linalg.norm(u)
-    u0, u1, u2 = (float(v) for v in u)
-    v = np.array([n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0])
-    return np.stack([u, v], axis=1)
+    # u = n x a with a = x (or y when n is near x), then v = n x u, written out in floats
+    # (the same roundings as the numpy formulation, at a tenth of its cost per pass).
+    u0, u1, u2 = (0.0, n2, -n1) if abs(n0) < 0.9 else (-n2, 0.0, n0)
+    norm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    u0, u1, u2 = u0 / norm, u1 / norm, u2 / norm
+    v0, v1, v2 = n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0
+    return np.array([[u0, v0], [u1, v1], [u2, v2]])
 
 
-def slice_direction(
-    points: np.ndarray, cand: np.ndarray, n: np.ndarray, local, config: TwoPointConfig
-) -> list[Segment]:
-    """Segments among points ``cand`` from slicing and clustering along direction ``n``.
-
-    Args:
-        points: (N, 3) centred points [m].
-        cand: Indices of the points to slice.
-        n: Unit slicing direction.
-        local: (normals, planar) of :func:`~perception.planes.two_point_local.local_orientation`;
-            points whose planar neighbourhood is at an angle to ``n`` are not sliced.
-        config: Slicing, clustering and rejection thresholds.
-
-    Returns:
-        The accepted segments, indices into ``points``.
-    """
-    members, bounds, normals, means, eigvals, sigmas = slice_pass(
+def _slice_pass(points, cand, n, local, config: TwoPointConfig) -> tuple:
+    """One slicing pass along ``n``: the arrays of
+    :func:`~perception.planes.two_point_slice_kernels.slice_pass` (members into
+    ``points``, bounds, normals, means, eigenvalues, sigmas of the accepted segments)."""
+    return slice_pass(
         points,
         np.asarray(cand, dtype=np.int64),
         local[0],
@@ -213,6 +201,11 @@ def slice_direction(
         math.cos(math.radians(config.max_normal_deviation_deg)),
         (config.max_rms_fraction * config.slice_thickness) ** 2,
     )
+
+
+def _segments(arrays: tuple) -> list[Segment]:
+    """:class:`Segment` objects of the arrays of :func:`_slice_pass`."""
+    members, bounds, normals, means, eigvals, sigmas = arrays
     offsets = np.einsum("ij,ij->i", normals, means).tolist()
     sig, b = sigmas.tolist(), bounds.tolist()
     return [
@@ -228,6 +221,36 @@ def slice_direction(
     ]
 
 
+def slice_direction(
+    points: np.ndarray, cand: np.ndarray, n: np.ndarray, local, config: TwoPointConfig
+) -> list[Segment]:
+    """Segments among points ``cand`` from slicing and clustering along direction ``n``.
+
+    Args:
+        points: (N, 3) centred points [m].
+        cand: Indices of the points to slice.
+        n: Unit slicing direction.
+        local: (normals, planar) of :func:`~perception.planes.two_point_local.local_orientation`;
+            points whose planar neighbourhood is at an angle to ``n`` are not sliced.
+        config: Slicing, clustering and rejection thresholds.
+
+    Returns:
+        The accepted segments, indices into ``points``.
+    """
+    return _segments(_slice_pass(points, cand, n, local, config))
+
+
+def _mean_normal(arrays: tuple, n: np.ndarray) -> np.ndarray:
+    """Point-weighted sum of the segments' normals, each turned towards ``n``.
+
+    The sum of ``len(indices) * sign(normal . n) * normal`` over the segments, in order
+    (a reduction along the first axis adds the rows one after the other).
+    """
+    _, bounds, normals, _, _, _ = arrays
+    weights = np.diff(bounds) * np.sign(normals @ n)
+    return np.add.reduce(weights[:, None] * normals, axis=0)
+
+
 def direction_segments(
     points: np.ndarray, cand: np.ndarray, n: np.ndarray, local, config: TwoPointConfig
 ) -> tuple[list[Segment], np.ndarray]:
@@ -237,23 +260,23 @@ def direction_segments(
     that moves it by more than ``refine_angle_deg`` (at most ``refine_iterations``
     times), the points are sliced again along it. Refinement passes slice an evenly
     strided subset of at most ``refine_max_points`` points, the final pass all of
-    ``cand``.
+    ``cand``; only the final pass's segments become :class:`Segment` objects.
 
     Returns:
         (segments, refined unit direction).
     """
     cos_refine = math.cos(math.radians(config.refine_angle_deg))
     sub = cand[:: math.ceil(len(cand) / config.refine_max_points)]
-    found = slice_direction(points, sub, n, local, config)
+    found = _slice_pass(points, sub, n, local, config)
     for _ in range(config.refine_iterations):
-        if not found:
+        if len(found[5]) == 0:
             break
-        mean = sum(len(s.indices) * np.sign(s.normal @ n) * s.normal for s in found)
+        mean = _mean_normal(found, n)
         better = mean / np.linalg.norm(mean)
         if better @ n >= cos_refine:
             break
         n = better
-        found = slice_direction(points, sub, n, local, config)
+        found = _slice_pass(points, sub, n, local, config)
     if len(sub) < len(cand):
-        found = slice_direction(points, cand, n, local, config)
-    return found, n
+        found = _slice_pass(points, cand, n, local, config)
+    return _segments(found), n
