@@ -10,8 +10,11 @@ error ``sigma_d`` [px] maps to a depth error
 for focal length ``f`` [px] and baseline ``B`` [m] (first-order error propagation of
 ``Z = f B / d``). On our simulated rig (f = 416 px, B = 0.10 m) the disparity error
 measured against the rendered ground truth is ``sigma_d`` ~ 0.25 px (1.4826 MAD, 1-3.5 m,
-five stances of the climb), i.e. 0.6 cm at 1 m, 2.4 cm at 2 m, 5.4 cm at 3 m; beyond
-~3.5 m SGBM also produces gross mismatches (metres off on the far staircase).
+five stances of the climb, measured with OpenCV's 3-way mode), i.e. 0.6 cm at 1 m, 2.4 cm
+at 2 m, 5.4 cm at 3 m; beyond ~3.5 m SGBM also produces gross mismatches (metres off on
+the far staircase). The 8-path matcher :mod:`sim.stereo` uses since issue #6 measures
+0.17 px at the start pose (0.5-3.5 m; 0.26 px there with the 3-way mode); the noise
+model keeps 0.25 px, the value the stereo thresholds below were tuned with.
 
 The plane segmenters were written for lidar range images with independent per-pixel
 noise, and a full 640 x 480 frame (~280 k points) costs them 5-35 s. This module,

@@ -111,9 +111,10 @@ def test_stereo_mission_reaches_the_top():
     assert report.treads_reached == report.num_treads
     err = report.stair_errors
     assert err["false_steps"] == 0, err
-    # Against Table I's scan-line row (Oßwald et al. 2011): width, depth and both angle
-    # rows are below it; the mean height error equals it (0.425 vs 0.42 cm measured at
-    # commit 2918488, seed 0), so height gets a margin of 0.1 cm instead.
+    # Against Table I's scan-line row (Oßwald et al. 2011): all five rows below it. Height
+    # was 0.425 cm (equal to the paper's 0.42) with the 3-way SGBM mode (commit 2918488);
+    # with 8-path aggregation and the 1-channel penalties (sim.stereo, issue #6) 0.12 cm
+    # measured (seed 0; right-turning spiral 0.16 cm), so the bound is 0.25 cm.
     for key, paper in (
         ("width_cm", 3.40),
         ("depth_cm", 1.17),
@@ -121,4 +122,4 @@ def test_stereo_mission_reaches_the_top():
         ("perpendicular_deg", 4.97),
     ):
         assert err[key][0] < paper, (key, err)
-    assert err["height_cm"][0] < 0.42 + 0.1, err
+    assert err["height_cm"][0] < 0.25, err
