@@ -32,11 +32,12 @@ from __future__ import annotations
 import numpy as np
 
 from perception.planes.scanline_fit import (
+    covariance,
     distance_sums,
-    min_eigenvalue,
     njit,
     plane_of,
     plane_weights,
+    smallest_eigenvalue,
 )
 from perception.planes.scanline_sort import argsort
 
@@ -127,9 +128,35 @@ def seeds(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
     tri, key, minus_points = _seed_candidates(
         m, sigma, src, dst, down_ptr, seed_factor, sigma_floor
     )
+    return _ordered(tri, key, minus_points, sigma_floor)
+
+
+@njit(cache=True, error_model="numpy")
+def _ordered(tri, key, minus_points, sigma_floor):
+    """The seeds ``tri`` best first: the floored ones (:func:`_order_floored`), then the
+    others by key, then by more points, then by index (the order of ``np.lexsort``): one
+    stable sort by key, then an insertion sort by points within runs of equal keys (rare:
+    keys are sigmas)."""
     floored, rest = _order_floored(key, minus_points, sigma_floor)
-    rest = rest[np.lexsort((minus_points[rest], key[rest]))]
-    return tri[np.concatenate((floored, rest))]
+    nr = len(rest)
+    rest = rest[argsort(key[rest])]
+    for i in range(1, nr):
+        j = i
+        while (
+            j > 0
+            and key[rest[j - 1]] == key[rest[j]]
+            and minus_points[rest[j - 1]] > minus_points[rest[j]]
+        ):
+            rest[j - 1], rest[j] = rest[j], rest[j - 1]
+            j -= 1
+    out = np.empty((tri.shape[0], 3), np.int64)
+    nf = len(floored)
+    for i in range(nf):
+        out[i, 0], out[i, 1], out[i, 2] = tri[floored[i], 0], tri[floored[i], 1], tri[floored[i], 2]
+    for i in range(nr):
+        j = rest[i]
+        out[nf + i, 0], out[nf + i, 1], out[nf + i, 2] = tri[j, 0], tri[j, 1], tri[j, 2]
+    return out
 
 
 @njit(cache=True, error_model="numpy")
@@ -164,6 +191,22 @@ def _order_floored(key, minus_points, sigma_floor):
 
 
 @njit(cache=True, error_model="numpy")
+def _positive_definite(a, b, c, d, e, f, tau):
+    """Whether the symmetric [[a, b, c], [b, d, e], [c, e, f]] - tau I is positive definite,
+    i.e. its smallest eigenvalue exceeds ``tau`` (all pivots of its LDL^T positive:
+    Sylvester's criterion), at the cost of two divisions instead of eigenvalue iterations."""
+    d1 = a - tau
+    if not d1 > 0.0:
+        return False
+    m11 = (d - tau) - b * b / d1
+    if not m11 > 0.0:
+        return False
+    m12 = e - b * c / d1
+    m22 = (f - tau) - c * c / d1
+    return m22 - m12 * m12 / m11 > 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
     """Seed triples (K, 3), their floored sigmas [m] and minus their point counts, in
     enumeration order (see :func:`seeds`)."""
@@ -176,14 +219,22 @@ def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
     npts = np.empty(cnt)
     mw = np.empty(10)
     out = 0
+    floor2 = sigma_floor * sigma_floor
     for k in range(len(src)):
         a, b = src[k], dst[k]
         for q in range(down_ptr[b], down_ptr[b + 1]):
             c = dst[q]
             for t in range(10):
                 mw[t] = (m[a, t] + m[b, t]) + m[c, t]
-            s = np.sqrt(min_eigenvalue(mw))
-            if s <= seed_factor * min(sigma[a], min(sigma[b], sigma[c])):
+            limit = seed_factor * min(sigma[a], min(sigma[b], sigma[c]))
+            ca, cb, cc, cd, ce, cf, _, _, _ = covariance(mw)
+            if limit >= sigma_floor and not _positive_definite(ca, cb, cc, cd, ce, cf, floor2):
+                # sigma < sigma_floor: passes (limit >= floor) with the floored key, no
+                # eigenvalue iterations needed.
+                s = 0.0
+            else:
+                s = np.sqrt(max(smallest_eigenvalue(ca, cb, cc, cd, ce, cf), 0.0))
+            if s <= limit:
                 tri[out, 0], tri[out, 1], tri[out, 2] = a, b, c
                 key[out], npts[out] = max(s, sigma_floor), -mw[0]
                 out += 1
