@@ -15,8 +15,11 @@ Jiang & Bunke (1994) and Oßwald et al. (2011), Sec. IV (thresholds in
   ``min_line_length`` [5 cm] are dropped.
 
 Each piece is split independently of the others, so the recursion runs depth first on one
-piece at a time, touching each point a few times per level; the result does not depend on
-the order. The points are the valid points of the organized cloud in row-major order, with
+piece at a time; the result does not depend on the order. The moments and second-difference
+sums of a piece are differences of prefix sums computed once per group (bitwise the direct
+sums for a piece that starts its group; rounding-level differences otherwise), so a split
+costs the run test and the chord pass over the piece, not a new moment pass. The points
+are the valid points of the organized cloud in row-major order, with
 coordinates centred on their mean [m].
 """
 
@@ -62,6 +65,48 @@ def valid_points(points, cols):
 
 
 @njit(cache=True, error_model="numpy")
+def _group_prefix(x, y, z, g, i, pm, pd):
+    """Prefix sums over the points ``g..i-1`` (local index t = p - g), in one pass.
+
+    ``pm[t]`` (9 sums: x, y, z, xx, xy, xz, yy, yz, zz) over the points 0..t-1, and
+    ``pd[t]`` (6 sums of the products of the second differences
+    ``a_j = p_{j-1} + p_{j+1} - 2 p_j``) over the inner points 1..t-1 [m, m^2].
+    """
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = 0.0
+    dxx = dxy = dxz = dyy = dyz = dzz = 0.0
+    pd[0, :] = 0.0
+    pd[1, :] = 0.0
+    L = i - g
+    for t in range(L):
+        j = g + t
+        qx, qy, qz = x[j], y[j], z[j]
+        s0 += qx
+        s1 += qy
+        s2 += qz
+        s3 += qx * qx
+        s4 += qx * qy
+        s5 += qx * qz
+        s6 += qy * qy
+        s7 += qy * qz
+        s8 += qz * qz
+        pm[t + 1, 0], pm[t + 1, 1], pm[t + 1, 2] = s0, s1, s2
+        pm[t + 1, 3], pm[t + 1, 4], pm[t + 1, 5] = s3, s4, s5
+        pm[t + 1, 6], pm[t + 1, 7], pm[t + 1, 8] = s6, s7, s8
+        if 1 <= t <= L - 2:
+            ax = (x[j - 1] + x[j + 1]) - 2.0 * qx
+            ay = (y[j - 1] + y[j + 1]) - 2.0 * qy
+            az = (z[j - 1] + z[j + 1]) - 2.0 * qz
+            dxx += ax * ax
+            dxy += ax * ay
+            dxz += ax * az
+            dyy += ay * ay
+            dyz += ay * az
+            dzz += az * az
+            pd[t + 1, 0], pd[t + 1, 1], pd[t + 1, 2] = dxx, dxy, dxz
+            pd[t + 1, 3], pd[t + 1, 4], pd[t + 1, 5] = dyy, dyz, dzz
+
+
+@njit(cache=True, error_model="numpy")
 def extract_lines(
     x,
     y,
@@ -94,6 +139,9 @@ def extract_lines(
     m_out, sig_out = np.empty((cap, 10)), np.empty(cap)
     stack = np.empty((num + 1, 3), np.int64)
     mw = np.empty(10)
+    # Prefix sums over the current group (local index t): pm[t] moments of its points
+    # 0..t-1 (count left out), pd[t] second-difference products of its inner points 1..t-1.
+    pm, pd = np.zeros((1025, 9)), np.zeros((1025, 6))
     gap2, len2 = gap_distance * gap_distance, min_line_length * min_line_length
     floor2, split2 = sigma_floor * sigma_floor, split_factor * split_factor
     out = 0
@@ -103,9 +151,17 @@ def extract_lines(
             dx, dy, dz = x[i] - x[i - 1], y[i] - y[i - 1], z[i] - z[i - 1]
             if not (dx * dx + dy * dy + dz * dz > gap2 or row[i] != row[i - 1]):
                 continue
-        stack[0, 0], stack[0, 1], stack[0, 2] = g0, i, 0
+        g, g0 = g0, i
+        if i - g < min_line_points:
+            continue
+        abx, aby, abz = x[i - 1] - x[g], y[i - 1] - y[g], z[i - 1] - z[g]
+        if abx * abx + aby * aby + abz * abz < len2:
+            continue
+        if i - g + 1 > pm.shape[0]:
+            pm, pd = np.zeros((2 * (i - g) + 1, 9)), np.zeros((2 * (i - g) + 1, 6))
+        _group_prefix(x, y, z, g, i, pm, pd)
+        stack[0, 0], stack[0, 1], stack[0, 2] = g, i, 0
         top = 1
-        g0 = i
         while top > 0:
             top -= 1
             s, e, depth = stack[top, 0], stack[top, 1], stack[top, 2]
@@ -115,44 +171,19 @@ def extract_lines(
             abx, aby, abz = x[e - 1] - x[s], y[e - 1] - y[s], z[e - 1] - z[s]
             if abx * abx + aby * aby + abz * abz < len2:
                 continue
-            # Moments of the piece and second differences of its inner points (one pass).
-            px, py, pz = x[s], y[s], z[s]
-            s0, s1, s2 = px, py, pz
-            s3, s4, s5, s6, s7, s8 = px * px, px * py, px * pz, py * py, py * pz, pz * pz
-            dxx = dxy = dxz = dyy = dyz = dzz = 0.0
-            qx, qy, qz = x[s + 1], y[s + 1], z[s + 1]
-            for j in range(s + 1, e - 1):
-                nx, ny, nz = x[j + 1], y[j + 1], z[j + 1]
-                s0 += qx
-                s1 += qy
-                s2 += qz
-                s3 += qx * qx
-                s4 += qx * qy
-                s5 += qx * qz
-                s6 += qy * qy
-                s7 += qy * qz
-                s8 += qz * qz
-                ax = (px + nx) - 2.0 * qx
-                ay = (py + ny) - 2.0 * qy
-                az = (pz + nz) - 2.0 * qz
-                dxx += ax * ax
-                dxy += ax * ay
-                dxz += ax * az
-                dyy += ay * ay
-                dyz += ay * az
-                dzz += az * az
-                px, py, pz, qx, qy, qz = qx, qy, qz, nx, ny, nz
-            s0 += qx
-            s1 += qy
-            s2 += qz
-            s3 += qx * qx
-            s4 += qx * qy
-            s5 += qx * qz
-            s6 += qy * qy
-            s7 += qy * qz
-            s8 += qz * qz
-            mw[0], mw[1], mw[2], mw[3], mw[4] = n, s0, s1, s2, s3
-            mw[5], mw[6], mw[7], mw[8], mw[9] = s4, s5, s6, s7, s8
+            # Moments of the piece and second differences of its inner points: differences
+            # of the group's prefix sums (exactly the direct sums for a piece that starts
+            # the group, as the prefix accumulates in the same order from zero).
+            ls, le = s - g, e - g
+            mw[0] = n
+            for k in range(9):
+                mw[k + 1] = pm[le, k] - pm[ls, k]
+            dxx = pd[le - 1, 0] - pd[ls + 1, 0]
+            dxy = pd[le - 1, 1] - pd[ls + 1, 1]
+            dxz = pd[le - 1, 2] - pd[ls + 1, 2]
+            dyy = pd[le - 1, 3] - pd[ls + 1, 3]
+            dyz = pd[le - 1, 4] - pd[ls + 1, 4]
+            dzz = pd[le - 1, 5] - pd[ls + 1, 5]
             mx, my, mz, ux, uy, uz, ex, ey, ez, sig = line_of(mw)
             sigma = max(sig, sigma_floor)
             along_dd = (
