@@ -131,19 +131,16 @@ def reconstruct(
         raise PerceptionError(f"no horizontal plane among {len(planes)} planes")
     # Only the levels above the floor can be treads: the floor's outline (often the hull
     # of many pieces) is never built.
-    floor, levels = floor_and_levels(horizontal, cfg)
-    prepare_outlines(levels)
-    batched = sum(len(lv.poly) for lv in levels) <= _MAX_BATCH_VERTICES
-    if batched and levels:
-        gaps, narrow, longest = gaps_and_extents(levels)
-    else:
+    floor, levels, gaps, narrow, longest = floor_and_levels(horizontal, cfg, _MAX_BATCH_VERTICES)
+    if gaps is None:  # many vertices: extents level by level, gaps between candidates
+        prepare_outlines(levels)
         narrow, longest = extents_each(levels)
     cand = [
         i
         for i in range(len(levels))
         if longest[i] >= cfg.min_tread_width and narrow[i] >= cfg.min_tread_depth
     ]
-    if not batched or not levels:
+    if gaps is None:
         gaps = np.full((len(levels), len(levels)), np.inf)
         if cand:
             gaps[np.ix_(cand, cand)] = gaps_and_extents([levels[i] for i in cand])[0]
@@ -160,7 +157,9 @@ def reconstruct(
     lines = edge_lines(chain, front, viewpoint, cfg)
     share_outline_edges(chain, lines, cfg.shared_edge_max_gap, cfg.edge_merge_deg)
     results = [
-        tread_record(k, chain, front, e[0], e[2], cfg) for k, e in enumerate(lines) if e is not None
+        tread_record(k, chain, front, e[0], e[2], cfg, front_seg=e[4])
+        for k, e in enumerate(lines)
+        if e is not None
     ]
     if not results:
         raise PerceptionError("no tread edge could be found")

@@ -55,20 +55,22 @@ class Riser:
 
 def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -> list[Riser]:
     """Vertical planes short and wide enough to be risers, whose top is at one of the
-    tread ``heights`` [m] (heights batched, the few survivors' extents in plain Python)."""
-    if not vertical:
+    tread ``heights`` [m] (heights batched, the survivors' extents in plain Python)."""
+    if not vertical or not heights:
         return []
     polys = [p.polygon for p in vertical]
     counts = np.array([len(p) for p in polys])
     starts = np.zeros(len(polys), dtype=np.intp)
     np.cumsum(counts[:-1], out=starts[1:])
-    z = np.concatenate(polys)[:, 2]
-    zs = np.stack([np.minimum.reduceat(z, starts), np.maximum.reduceat(z, starts)], 1).tolist()
-    out = []
+    P = np.concatenate(polys)
+    z = P[:, 2]
+    z0, z1 = np.minimum.reduceat(z, starts), np.maximum.reduceat(z, starts)
     tol, band = cfg.riser_top_tolerance, cfg.edge_band
-    for p, (z0, z1) in zip(vertical, zs, strict=True):
-        if z1 - z0 > cfg.max_riser_height or not any(abs(z1 - h) <= tol for h in heights):
-            continue
+    near = np.abs(z1[:, None] - np.asarray(heights)[None, :]).min(axis=1) <= tol
+    ok = (z1 - z0 <= cfg.max_riser_height) & near
+    out = []
+    for k in np.flatnonzero(ok).tolist():
+        p, zlo, zhi = vertical[k], float(z0[k]), float(z1[k])
         nx, ny = float(p.normal[0]), float(p.normal[1])
         h = math.hypot(nx, ny)
         px, py = -ny / h, nx / h
@@ -76,14 +78,16 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
         for x, y, zz in p.polygon.tolist():
             t = px * x + py * y
             t_all.append(t)
-            if zz >= z1 - band:
+            if zz >= zhi - band:
                 t_top.append(t)
-            if zz <= z0 + band:
+            if zz <= zlo + band:
                 t_bot.append(t)
         t0, t1 = min(t_all), max(t_all)
         if t1 - t0 < cfg.min_riser_width:
             continue
-        out.append(Riser(p, (z0, z1), (t0, t1), (min(t_top), max(t_top)), (min(t_bot), max(t_bot))))
+        out.append(
+            Riser(p, (zlo, zhi), (t0, t1), (min(t_top), max(t_top)), (min(t_bot), max(t_bot)))
+        )
     return out
 
 
@@ -205,8 +209,8 @@ def share_outline_edges(chain: list[Level], lines: list, max_gap: float, max_deg
 
     Args:
         chain: Treads bottom to top.
-        lines: Per tread ``[line_f, src_f, line_b, src_b]`` or None (see
-            :func:`perception.stairs._edge_lines`); normals along the ascent.
+        lines: Per tread ``[line_f, src_f, line_b, src_b, front_seg]`` or None (see
+            :func:`perception.stairs_treads.edge_lines`); normals along the ascent.
         max_gap: Largest distance between the two lines [m].
         max_deg: Largest angle between them [deg].
     """
@@ -230,6 +234,8 @@ def share_outline_edges(chain: list[Level], lines: list, max_gap: float, max_deg
         s = math.hypot(nx, ny)
         mid = (nx / s, ny / s, (ac + bc) / s)
         lo[2], hi[0] = mid, mid
+        if len(hi) > 4:
+            hi[4] = None  # a front edge segment computed for the old line
 
 
 __all__ = [

@@ -31,21 +31,21 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
         except (QhullError, ValueError):
             pass
     srt = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()
-    lower: list = []
-    upper: list = []
+    return np.array(_chain(srt)[:-1] + _chain(srt[::-1])[:-1])
+
+
+def _chain(srt: list) -> list:
+    """One half of Andrew's monotone chain over points sorted along x (cross inlined)."""
+    out: list = []
     for p in srt:
-        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 1e-15:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(srt):
-        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 1e-15:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
-
-
-def _cross(o, a, b) -> float:
-    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+        px, py = p
+        while len(out) >= 2:
+            (ox, oy), (ax, ay) = out[-2], out[-1]
+            if (ax - ox) * (py - oy) - (ay - oy) * (px - ox) > 1e-15:
+                break
+            out.pop()
+        out.append(p)
+    return out
 
 
 # ---------------------------------------------------------------- intermediate records
@@ -144,29 +144,30 @@ def prepare_outlines(levels: list[Level]) -> None:
     if not levels:
         return
     L = len(levels)
-    count = np.array([len(lv.poly) for lv in levels])
+    polys = [lv.poly for lv in levels]
+    count = np.array([len(p) for p in polys])
     start = np.zeros(L, dtype=np.intp)
     np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate([lv.poly for lv in levels])
+    V = np.concatenate(polys)
     nxt = np.arange(1, len(V) + 1)
     nxt[start + count - 1] = start
     W = V[nxt]
+    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
+    if area.min() < 0:
+        # Clockwise outlines: reverse them in the batch (same vertices, so no new repeats).
+        order = np.arange(len(V))
+        for k in np.flatnonzero(area < 0).tolist():
+            lo, hi = start[k], start[k] + count[k]
+            order[lo:hi] = order[lo:hi][::-1]
+            levels[k]._poly, levels[k]._list = polys[k][::-1], None
+        V = V[order]
+        W = V[nxt]
     E = W - V
     length = np.hypot(E[:, 0], E[:, 1])
-    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
-    short = length < 1e-9
-    if area.min() < 0 or short.any():
-        # Clockwise or repeated vertices (rare): fix those outlines, then redo all at once.
-        bad = np.flatnonzero((area < 0) | np.logical_or.reduceat(short, start)).tolist()
-        for k in bad:
-            lv = levels[k]
-            keep = ~short[start[k] : start[k] + count[k]]
-            poly = lv.poly[keep] if keep.sum() >= 3 else lv.poly
-            lv.poly = poly[::-1] if area[k] < 0 else poly
-            if np.hypot(*(np.roll(lv.poly, -1, 0) - lv.poly).T).min() < 1e-9:
-                return _prepare_each(levels)
-        return prepare_outlines(levels)
-    N = E[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
+    if length.min() < 1e-9:  # repeated vertices (rare)
+        return _prepare_each(levels)
+    N = np.empty_like(E)
+    N[:, 0], N[:, 1] = E[:, 1] / length, -E[:, 0] / length
     bounds = np.append(start, len(V)).tolist()
     for k, lv in enumerate(levels):
         lo, hi = bounds[k], bounds[k + 1]
@@ -218,6 +219,26 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.maximum(GT, GT.T), narrow, longest
 
 
+def extents_padded(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
+    """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, batched: outlines
+    and edge normals padded to the largest outline by repeating their first entry (which
+    changes no extent)."""
+    L = len(levels)
+    if L == 0:
+        return np.empty(0), np.empty(0)
+    count = np.array([len(lv.poly) for lv in levels])
+    start = np.zeros(L, dtype=np.intp)
+    np.cumsum(count[:-1], out=start[1:])
+    m = int(count.max())
+    col = np.arange(m)
+    idx = start[:, None] + np.where(col < count[:, None], col, 0)  # (L, m)
+    V = np.concatenate([lv.poly for lv in levels])[idx]  # (L, m, 2)
+    N = np.concatenate([lv.normals for lv in levels])[idx]
+    proj = np.einsum("lvk,lek->lve", V, N)
+    width = proj.max(axis=1) - proj.min(axis=1)  # (L, m): across each edge normal
+    return width.min(axis=1), width.max(axis=1)
+
+
 def extents_each(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
     """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, one level at a time."""
     narrow, longest = np.empty(len(levels)), np.empty(len(levels))
@@ -232,6 +253,7 @@ __all__ = [
     "Level",
     "convex_hull_xy",
     "extents_each",
+    "extents_padded",
     "gaps_and_extents",
     "prepare_outlines",
 ]

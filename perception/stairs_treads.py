@@ -30,8 +30,9 @@ from perception.stairs_outline import Level
 
 def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> list:
     """Stage 3: per tread its front and back edge lines (normals along the ascent) and
-    where each comes from, ``[line_f, "riser" | "outline", line_b, "riser" | "outline"]``,
-    or None when no front edge is found.
+    where each comes from, ``[line_f, "riser" | "outline", line_b, "riser" | "outline",
+    front_seg]`` (``front_seg``: the front edge's :func:`edge_segment` when it was needed
+    here, else None), or None when no front edge is found.
 
     The expected ascent comes from the tread's own riser, its neighbours' risers, the
     neighbours' positions or the viewpoint; without a riser, the outline's side facing
@@ -74,14 +75,14 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 continue
             line_f, src_f = (-hull[0], -hull[1], -hull[2]), "outline"
         back_riser = front[k + 1] if k + 1 < n_lv else None
-        reliable = True
+        reliable, seg = True, None
         if back_riser is not None:
             line_b, src_b = riser_line(lv, back_riser, line_f), "riser"
         else:
             src_b = "outline"
             hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
-            f0, f1, _ = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
-            if hull is not None and hull[3] >= cfg.min_back_fraction * math.dist(f0, f1):
+            seg = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
+            if hull is not None and hull[3] >= cfg.min_back_fraction * math.dist(seg[0], seg[1]):
                 line_b = hull[:3]
             else:
                 # No trustworthy back side (a partial view): continue the last turn seen.
@@ -94,7 +95,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 line_f[0] * line_b[1] - line_f[1] * line_b[0],
                 line_f[0] * line_b[0] + line_f[1] * line_b[1],
             )
-        out.append([line_f, src_f, line_b, src_b])
+        out.append([line_f, src_f, line_b, src_b, seg])
     return out
 
 
@@ -133,7 +134,9 @@ def _point_on_line(nx, ny, c, dx, dy, t):
     return ((c * dy - t * ny) / det, (t * nx - c * dx) / det)
 
 
-def tread_record(k: int, chain: list[Level], front: list, line_f, line_b, cfg: StairConfig) -> dict:
+def tread_record(
+    k: int, chain: list[Level], front: list, line_f, line_b, cfg: StairConfig, front_seg=None
+) -> dict:
     """The record of tread ``k``: its edges bounded by the outline, depth, ascent, width.
 
     Args:
@@ -142,10 +145,13 @@ def tread_record(k: int, chain: list[Level], front: list, line_f, line_b, cfg: S
         front: Front riser per tread (or None).
         line_f, line_b: Front and back edge lines ``(nx, ny, c)``, normals along the ascent.
         cfg: Thresholds.
+        front_seg: :func:`perception.stairs_edges.edge_segment` of ``line_f``, if known.
     """
     lv = chain[k]
     back_riser = front[k + 1] if k + 1 < len(chain) else None
-    f0, f1, far = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
+    if front_seg is None:
+        front_seg = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
+    f0, f1, far = front_seg
     b0, b1, _ = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
     m_f = ((f0[0] + f1[0]) / 2, (f0[1] + f1[1]) / 2)
     ux, uy = _unit(line_f[0] + line_b[0], line_f[1] + line_b[1])
