@@ -55,6 +55,7 @@ from perception.planes.base import Segmentation
 from perception.planes.scanline_planes import build_planes
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_local import local_orientation
+from perception.planes.two_point_neighbour_kernels import finite_centred
 from perception.planes.two_point_refine import merge, reassign
 from perception.planes.two_point_sampling import (
     ransac_direction,
@@ -173,14 +174,13 @@ def segment(
     config = config or TwoPointConfig()
     rng = rng if rng is not None else np.random.default_rng(config.seed)
     t0 = time.perf_counter()
-    valid = np.flatnonzero(cloud.valid)
-    points = cloud.points[valid]
+    # Centred near the origin: precision of the moment-based fits.
+    valid, points = finite_centred(np.ascontiguousarray(cloud.points, dtype=np.float64))
     timings = {}
     directions = np.zeros((0, 3))
     vectors = np.zeros((0, 3))
     groups: list = []
     if len(points) >= config.min_cluster_size:
-        points = points - points.mean(axis=0)  # precision of the moment-based fits
         sub, sub_config = _subsample(len(points), config, rng)
         vectors, first = sample_difference_vectors(points[sub], sub_config, rng)
         timings["vectors"] = time.perf_counter() - t0

@@ -12,6 +12,8 @@ the query's cell or one of its 26 neighbours, which are nine runs of consecutive
 the KD-tree (the k nearest, ascending distance, ``inf`` and index ``len(centres)`` where
 fewer were in range), found in about a tenth of the CPU time.
 
+:func:`finite_centred` prepares the points all steps work on (finite rows, centred).
+
 No thresholds live here; callers pass theirs (values on
 :class:`~perception.planes.two_point_config.TwoPointConfig`). Compiled on first use and
 cached on disk (``cache=True``); single-threaded.
@@ -154,3 +156,84 @@ def nearest_in_cells(query, qkeys, qorder, centres, ckeys, corder, steps, lower,
             dist[q, p] = np.sqrt(best_d[p])
             index[q, p] = best_i[p]
     return dist, index
+
+
+@njit(cache=True)
+def band_vectors(points, first, centres, dist, index, score, min_dist):
+    """Difference vectors to the best-scored neighbour at least ``min_dist`` away.
+
+    Per first point, among its neighbours (:func:`nearest_in_cells`) with a finite
+    distance >= ``min_dist``, the one of highest ``score`` (the first on ties); first
+    points without such a neighbour give no vector.
+
+    Args:
+        points: (N, 3) points [m]; first: (Q,) index of each query's first point.
+        centres: (M, 3) [m]; dist, index: (Q, k) of :func:`nearest_in_cells`.
+        score: (Q, k) random scores in [0, 1).
+        min_dist: Smallest distance of the second point [m].
+
+    Returns:
+        (vectors (V, 3) ``centre - point`` [m], first (V,) their first points).
+    """
+    nq, k = dist.shape
+    pick = np.full(nq, -1, np.int64)
+    m = 0
+    for q in range(nq):
+        best = -1.0
+        for c in range(k):
+            d = dist[q, c]
+            if np.isfinite(d) and d >= min_dist and score[q, c] > best:
+                best = score[q, c]
+                pick[q] = index[q, c]
+        if pick[q] >= 0:
+            m += 1
+    vectors = np.empty((m, 3))
+    kept = np.empty(m, np.int64)
+    t = 0
+    for q in range(nq):
+        if pick[q] >= 0:
+            i = first[q]
+            for a in range(3):
+                vectors[t, a] = centres[pick[q], a] - points[i, a]
+            kept[t] = i
+            t += 1
+    return vectors, kept
+
+
+@njit(cache=True)
+def finite_centred(points: np.ndarray):
+    """Indices of the finite rows and those rows minus their mean.
+
+    As ``valid = np.flatnonzero(np.isfinite(points).all(axis=1))``, ``p = points[valid]``,
+    ``p - p.mean(axis=0)`` (the mean summed row after row, as numpy reduces the first
+    axis of an (N, 3) array: the same bits) in one pass instead of five.
+
+    Args:
+        points: (N, 3) points [m], NaN rows for no return.
+
+    Returns:
+        (valid (M,) int64, centred (M, 3) [m]).
+    """
+    n = len(points)
+    valid = np.empty(n, np.int64)
+    m = 0
+    s0, s1, s2 = 0.0, 0.0, 0.0
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
+            valid[m] = i
+            m += 1
+            s0 += x
+            s1 += y
+            s2 += z
+    valid = valid[:m]
+    centred = np.empty((m, 3))
+    if m == 0:
+        return valid, centred
+    m0, m1, m2 = s0 / m, s1 / m, s2 / m
+    for t in range(m):
+        i = valid[t]
+        centred[t, 0] = points[i, 0] - m0
+        centred[t, 1] = points[i, 1] - m1
+        centred[t, 2] = points[i, 2] - m2
+    return valid, centred

@@ -24,6 +24,7 @@ import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_local import voxel_keys
+from perception.planes.two_point_slice_kernels import radix_argsort
 from perception.planes.two_point_slicing import (
     _MAD_TO_SIGMA,
     Segment,
@@ -31,7 +32,7 @@ from perception.planes.two_point_slicing import (
     group_medians,
 )
 from perception.planes.two_point_voxel_kernels import (
-    dense_mask,
+    dense_groups,
     nearest_planes,
     segment_adjacency,
     voxel_neighbours,
@@ -157,21 +158,15 @@ def reassign(points: np.ndarray, groups: list, local, config: TwoPointConfig) ->
         label[g] = k
     keys, nbr = voxel_keys(points, config.reassign_cell)
     cos_max = math.cos(math.radians(config.local_normal_deg))
-    voxel, order, starts, around = voxel_neighbours(keys, nbr, np.argsort(keys, kind="stable"))
+    voxel, order, starts, around = voxel_neighbours(keys, nbr, radix_argsort(keys))
     chosen = nearest_planes(
         points, voxel, order, starts, around, label, num, normals, offsets, bound,
         np.ascontiguousarray(local[0]), local[1], cos_max, config.trim_floor,
     )  # fmt: skip
-    point = np.flatnonzero(chosen >= 0)
-    plane = chosen[point]
     # Isolated points (mixed pixels at the step sides, stray returns) would stretch the
     # outline: keep points with at least min_neighbours points of their plane around them.
     # The veto of a planar neighbourhood at an angle (two_point_local) does not apply to
     # points on the plane to within trim_floor (a sparse scan line at an edge sits in a
     # block whose fitted orientation lies between the two planes): see nearest_planes.
-    dense = dense_mask(voxel[point], around, plane, num, config.min_neighbours)
-    point, plane = point[dense], plane[dense]
-    order = np.argsort(plane, kind="stable")
-    point, plane = point[order], plane[order]
-    bounds = np.searchsorted(plane, np.arange(num + 1))
-    return [point[bounds[k] : bounds[k + 1]] for k in range(num)]
+    members, bounds = dense_groups(voxel, order, starts, around, chosen, num, config.min_neighbours)
+    return [members[bounds[k] : bounds[k + 1]] for k in range(num)]

@@ -17,7 +17,11 @@ import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_local import bounds_of, voxel_keys
-from perception.planes.two_point_neighbour_kernels import grid_centroids, nearest_in_cells
+from perception.planes.two_point_neighbour_kernels import (
+    band_vectors,
+    grid_centroids,
+    nearest_in_cells,
+)
 from perception.planes.two_point_voxel_kernels import best_candidate
 
 _SCORE_VECTORS = 1000  # vectors of V that score the RANSAC candidates (ours) [-]
@@ -106,12 +110,13 @@ def sample_difference_vectors(
     first = pool[rng.integers(0, len(pool), size=config.num_vectors)]
     k = min(config.neighbour_k, len(q))
     dist, nbr = nearest_within(points[first], q, max(k, 2), config.neighbour_max)
-    ok = np.isfinite(dist) & (dist >= config.neighbour_min)
-    score = np.where(ok, rng.random(ok.shape), -1.0)
-    pick = score.argmax(axis=1)
-    rows = np.arange(len(first))
-    has = ok[rows, pick]
-    return q[nbr[rows, pick][has]] - points[first[has]], first[has]
+    # One random score per neighbour; the best-scored neighbour in the band is the second
+    # point (uniform among the k nearest centroids 2-7 cm away).
+    score = rng.random(dist.shape)
+    return band_vectors(
+        np.ascontiguousarray(points, dtype=np.float64), first, q, dist, nbr, score,
+        float(config.neighbour_min),
+    )  # fmt: skip
 
 
 def ransac_direction(

@@ -204,14 +204,29 @@ def slice_labels(heights: np.ndarray, b: float, t: float, min_cluster_size: int)
     picked = pick_centres(cand, nbins, half)
     if len(picked) == 0:
         return labels, np.zeros(0)
-    centres = np.sort(lo + (picked + 0.5) * b)
+    picked = np.sort(picked)
+    centres = lo + (picked + 0.5) * b
     k = len(centres)
+    # np.searchsorted(centres, h) per point from its bin: the centres of lower bins lie
+    # below h and those of higher bins above it (by half a bin at least), so only the
+    # centre of h's own bin needs a comparison.
+    below = np.zeros(nbins + 1, np.int64)
+    own = np.full(nbins, -1, np.int64)
+    for q in range(k):
+        below[picked[q] + 1] += 1
+        own[picked[q]] = q
+    for j in range(nbins):
+        below[j + 1] += below[j]
     for i in range(n):
         h = heights[i]
         if k == 1:
             p = 0
         else:
-            p = min(max(np.searchsorted(centres, h), 1), k - 1)
+            j = binned[i]
+            pos = below[j]
+            if own[j] >= 0 and centres[own[j]] < h:
+                pos += 1
+            p = min(max(pos, 1), k - 1)
             if h - centres[p - 1] < centres[p] - h:
                 p -= 1
         if abs(h - centres[p]) <= 0.5 * t:

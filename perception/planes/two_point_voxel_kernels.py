@@ -147,46 +147,73 @@ def nearest_planes(
 
 
 @njit(cache=True)
-def dense_mask(voxel, around, plane, num, min_neighbours):
-    """Which assigned points have at least ``min_neighbours`` points of their plane
-    (themselves included) in their voxel and its 26 neighbours.
+def dense_groups(voxel, order, starts, around, chosen, num, min_neighbours):
+    """The points of each plane that have at least ``min_neighbours`` points of their
+    plane (themselves included) in their voxel and its 26 neighbours.
+
+    Per voxel the (plane, count) pairs of its points, summed over its block; the kept
+    points come out sorted by plane, then by index (a counting sort).
 
     Args:
-        voxel: (M,) voxel index of each assigned point; around: (V, 27) of
-            :func:`voxel_neighbours`.
-        plane: (M,) its plane; num: number of planes.
-        min_neighbours: Smallest count kept.
+        voxel, order, starts, around: :func:`voxel_neighbours` over all points.
+        chosen: (N,) plane of each point, -1 for none (:func:`nearest_planes`).
+        num: Number of planes; min_neighbours: smallest count kept.
 
     Returns:
-        (M,) bool.
+        (members: point indices grouped by plane, ascending within each; bounds (num + 1,)
+        into ``members``).
     """
-    code = voxel * num + plane
-    uniq = np.unique(code)
-    count = np.zeros(len(uniq), np.int64)
-    pos = np.searchsorted(uniq, code)
-    for i in range(len(code)):
-        count[pos[i]] += 1
-    total = np.zeros(len(uniq), np.int64)
-    # The neighbour codes grow with the code (around is increasing in the voxel): one
-    # moving pointer per offset.
-    ptr = np.zeros(around.shape[1], np.int64)
-    for q in range(len(uniq)):
-        v, p = uniq[q] // num, uniq[q] % num
+    m = len(starts) - 1
+    n = len(chosen)
+    # Per voxel, the distinct planes of its points and their counts (CSR by voxel).
+    pair_start = np.zeros(m + 1, np.int64)
+    pair_plane = np.empty(n, np.int64)
+    pair_count = np.empty(n, np.int64)
+    slot = np.full(num, -1, np.int64)
+    e = 0
+    for v in range(m):
+        pair_start[v] = e
+        for t in range(starts[v], starts[v + 1]):
+            p = chosen[order[t]]
+            if p < 0:
+                continue
+            if slot[p] < pair_start[v]:
+                slot[p] = e
+                pair_plane[e] = p
+                pair_count[e] = 0
+                e += 1
+            pair_count[slot[p]] += 1
+    pair_start[m] = e
+    keep = np.zeros(n, np.bool_)
+    total = np.zeros(num, np.int64)
+    for v in range(m):
+        for q in range(pair_start[v], pair_start[v + 1]):
+            total[pair_plane[q]] = 0
         for j in range(around.shape[1]):
             u = around[v, j]
             if u < 0:
                 continue
-            c = u * num + p
-            r = ptr[j]
-            while r < len(uniq) and uniq[r] < c:
-                r += 1
-            ptr[j] = r
-            if r < len(uniq) and uniq[r] == c:
-                total[q] += count[r]
-    out = np.empty(len(code), np.bool_)
-    for i in range(len(code)):
-        out[i] = total[pos[i]] >= min_neighbours
-    return out
+            for r in range(pair_start[u], pair_start[u + 1]):
+                total[pair_plane[r]] += pair_count[r]
+        for t in range(starts[v], starts[v + 1]):
+            i = order[t]
+            p = chosen[i]
+            # total[p] holds the block's count for every plane of this voxel's points.
+            keep[i] = p >= 0 and total[p] >= min_neighbours
+    bounds = np.zeros(num + 1, np.int64)
+    for i in range(n):
+        if keep[i]:
+            bounds[chosen[i] + 1] += 1
+    for p in range(num):
+        bounds[p + 1] += bounds[p]
+    fill = bounds[:-1].copy()
+    members = np.empty(bounds[num], np.int64)
+    for i in range(n):
+        if keep[i]:
+            p = chosen[i]
+            members[fill[p]] = i
+            fill[p] += 1
+    return members, bounds
 
 
 @njit(cache=True)
