@@ -77,7 +77,8 @@ def test_zero_action_policy_reaches_the_top():
 
 @pytest.mark.slow  # one standing lidar sweep in the reset (~10-30 s on 2 cores)
 def test_lidar_reset_perceives_like_the_mission():
-    """With ``perception="lidar"`` the reset scans and plans on the perceived model."""
+    """With ``perception="lidar"`` the reset scans and plans on the perceived model,
+    perceived as the mission's first scan is (outlier filter, registration, fusion)."""
     from models.staircase import ground_truth
     from perception.metrics import stair_errors
 
@@ -89,7 +90,10 @@ def test_lidar_reset_perceives_like_the_mission():
     finally:
         e.close()
     assert err["false_steps"] == 0, err
-    assert err["steps_found"] >= 5, err  # the first treads in view from the start pose
+    # The first treads in view from the start pose: 4, as the mission's first scan sees
+    # with the outlier filter (report.json scans[0].treads_seen of `stairclimb climb
+    # --seed 0`; without the filter this reset scan gave 5).
+    assert err["steps_found"] >= 4, err
     assert err["height_cm"][0] < 1.0, err  # registered on the soles, as in the mission
 
 
