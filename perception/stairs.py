@@ -171,7 +171,12 @@ def reconstruct(
     else:
         is_landing = results[-1]["far"] >= cfg.landing_min_depth
     steps = results[:-1] if is_landing else results
-    complete_partial_fronts(steps, chain, front, cfg)
+    drop = complete_partial_fronts(steps, chain, front, cfg)
+    if drop:
+        results = [r for r in results if all(r is not d for d in drop)]
+        steps = results[:-1] if is_landing else results
+        if not results:
+            raise PerceptionError("no tread edge could be found")
     if cfg.walking_line == "extents":
         pool_walking_line(steps, cfg)
 

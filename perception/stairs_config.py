@@ -77,6 +77,9 @@ class StairConfig:
     """A tread with its front from the outline and its back from a riser, shallower than
     this fraction of the median depth of the treads with both risers, has its front out
     of view: the front edge is put at that median depth (:mod:`perception.stairs_treads`)."""
+    partial_min_depth: float = 0.15
+    """...with no tread bounded by two risers in view, such a tread shallower than this is
+    dropped (its front is out of view, its depth unknown) [m]."""
     edge_merge_deg: float = 8.0
     """Hull edges within this angle of each other form one straight side [deg]."""
     floor_height: float | None = 0.0
@@ -137,6 +140,7 @@ class StairConfig:
             "landing_min_depth",
             "winder_axis_tolerance",
             "shared_edge_max_gap",
+            "partial_min_depth",
         )
         for name in positive:
             v = getattr(self, name)

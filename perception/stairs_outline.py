@@ -136,10 +136,11 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def prepare_outlines(levels: list[Level]) -> None:
-    """Orient every outline counter-clockwise, drop repeated vertices, and store each
-    level's edges, their lengths and unit outward normals (batched over all levels; levels
-    already prepared are skipped)."""
+def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
+    """Orient every outline counter-clockwise, drop repeated vertices, replace dented
+    outlines by their convex hulls, and store each level's edges, their lengths and unit
+    outward normals (batched over all levels; levels already prepared are skipped;
+    ``convex``: the hulls were just taken, do not take them again)."""
     levels = [lv for lv in levels if lv.normals is None]
     if not levels:
         return
@@ -166,6 +167,16 @@ def prepare_outlines(levels: list[Level]) -> None:
     length = np.hypot(E[:, 0], E[:, 1])
     if length.min() < 1e-9:  # repeated vertices (rare)
         return _prepare_each(levels)
+    # Reflex vertices (an outline projected onto a tilted plane may dent by a fraction of
+    # a millimetre): those outlines become their convex hulls, as the gaps need.
+    En = E[nxt]
+    reflex = E[:, 0] * En[:, 1] - E[:, 1] * En[:, 0] < -1e-12 * length * length[nxt]
+    if reflex.any():
+        for k in np.flatnonzero(np.logical_or.reduceat(reflex, start)).tolist():
+            hull = convex_hull_xy(levels[k].poly)
+            if len(hull) >= 3:
+                levels[k]._poly, levels[k]._list = hull, None
+        return prepare_outlines(levels, convex=True) if not convex else _prepare_each(levels)
     N = np.empty_like(E)
     N[:, 0], N[:, 1] = E[:, 1] / length, -E[:, 0] / length
     bounds = np.append(start, len(V)).tolist()
@@ -201,7 +212,45 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     closest features are two corners; negative when the outlines overlap (minus the
     smallest penetration depth along those normals). Extents are the widths
     across each level's own edge normals (for a rectangle: its depth and its width).
+
+    Each separation needs the vertex of the other outline farthest against the edge
+    normal: on a counter-clockwise convex outline the outward edge normals turn
+    monotonically, and the vertex after edge ``k`` is the farthest for every direction
+    between normals ``k`` and ``k + 1``, so one sorted search over all levels' normal
+    angles finds it (E x L look-ups instead of the E x V product of
+    :func:`gaps_and_extents_dense`; the same values).
     """
+    L = len(levels)
+    count = np.array([len(lv.poly) for lv in levels])
+    start = np.zeros(L, dtype=np.intp)
+    np.cumsum(count[:-1], out=start[1:])
+    V = np.concatenate([lv.poly for lv in levels])
+    N = np.concatenate([lv.normals for lv in levels])
+    n = len(V)
+    sup = N[:, 0] * V[:, 0] + N[:, 1] * V[:, 1]  # vertex k lies on edge k
+    nxt = np.arange(1, n + 1)
+    nxt[start + count - 1] = start
+    two_pi = 2.0 * np.pi
+    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi
+    level = np.repeat(np.arange(L), count)
+    key = level * 8.0 + ang  # levels in blocks (8 > 2 pi), angles ascending within
+    order = np.argsort(key, kind="stable")
+    # Direction -n_e for every edge e against every level b.
+    q = np.arange(L)[None, :] * 8.0 + ((ang + np.pi) % two_pi)[:, None]  # (E, L)
+    pos = np.searchsorted(key[order], q, side="right") - 1
+    lo = start[None, :]
+    pos = np.where(pos < lo, lo + count[None, :] - 1, pos)  # below the block's first: wrap
+    far = V[nxt[order[pos]]]  # (E, L, 2): each level's vertex farthest against n_e
+    MT = N[:, None, 0] * far[..., 0] + N[:, None, 1] * far[..., 1] - sup[:, None]
+    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
+    own = -MT[np.arange(n), level]  # widths across own edges
+    narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
+    return np.maximum(GT, GT.T), narrow, longest
+
+
+def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`gaps_and_extents` by the dense (edges x vertices) product: the reference
+    the support-vertex search is tested against."""
     L = len(levels)
     count = np.array([len(lv.poly) for lv in levels])
     start = np.zeros(L, dtype=np.intp)
@@ -255,5 +304,6 @@ __all__ = [
     "extents_each",
     "extents_padded",
     "gaps_and_extents",
+    "gaps_and_extents_dense",
     "prepare_outlines",
 ]

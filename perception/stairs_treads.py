@@ -14,6 +14,8 @@ robot, behind the nosing below): the front edge is put that median depth in fron
 back edge, turned by the turn of the nearest such tread (the stairs' regular going). Its
 depth is then not measured: :func:`perception.stairs_winders.pool_walking_line` leaves it
 out of a run's axis and radii, and puts its front edge at the run's turn about the axis.
+With no tread bounded by two risers in view, such a tread shallower than
+``partial_min_depth`` (0.15 m, ours: less than a G1 sole) is dropped: its depth is unknown.
 
 Conventions: world z up; edge lines are ``n . q = c`` in xy, unit ``n`` along the ascent [m].
 """
@@ -185,14 +187,23 @@ def tread_record(
 
 def complete_partial_fronts(
     results: list[dict], chain: list[Level], front: list, cfg: StairConfig
-) -> None:
-    """Replace, in place, the records of treads seen in part (module docstring)."""
+) -> list[dict]:
+    """Complete, in place, the records of treads seen in part (module docstring).
+
+    Returns:
+        The records to drop: with no tread bounded by two risers to take the going from,
+        those with the front from the outline, the back from a riser and shallower than
+        ``partial_min_depth`` (front out of view, depth unknown).
+    """
     full = [r for r in results if r["risers"] == 2]
-    if not full:
-        return
-    depth = statistics.median(r["depth"] for r in full)
+    depth = statistics.median(r["depth"] for r in full) if full else None
+    drop = []
     for r in results:
         if r["riser"] is not None or r["back_riser"] is None:
+            continue
+        if depth is None:
+            if r["depth"] < cfg.partial_min_depth:
+                drop.append(r)
             continue
         if r["depth"] >= cfg.partial_depth_fraction * depth:
             continue
@@ -209,6 +220,7 @@ def complete_partial_fronts(
         px, py = (b0[0] + b1[0]) / 2 - depth * ux, (b0[1] + b1[1]) / 2 - depth * uy
         line_f = (fx, fy, fx * px + fy * py)
         r.update(tread_record(r["k"], chain, front, line_f, r["line_b"], cfg), partial=True)
+    return drop
 
 
 def _turn(line_f, line_b) -> float:
