@@ -119,14 +119,20 @@ def _cross(ox, oy, ax, ay, bx, by):
 def hull(points, members, normal, offset):
     """Convex hull of ``points[members]`` projected on the plane: (K, 3), counter-clockwise.
 
-    The points gathered into coordinate arrays, then :func:`hull_xyz`.
+    The points gathered into coordinate arrays, then :func:`hull_xyz` (through
+    :func:`hulls_xyz`).
     """
     n = len(members)
     X, Y, Z = np.empty(n), np.empty(n), np.empty(n)
     for t in range(n):
         i = members[t]
         X[t], Y[t], Z[t] = points[i, 0], points[i, 1], points[i, 2]
-    return hull_xyz(X, Y, Z, normal, offset, np.empty(n, np.bool_))
+    normals = np.empty((1, 3))
+    normals[0, 0], normals[0, 1], normals[0, 2] = normal[0], normal[1], normal[2]
+    offsets = np.full(1, offset)
+    bounds = np.zeros(2, np.int64)
+    bounds[1] = n
+    return hulls_xyz(X, Y, Z, bounds, normals, offsets)[0]  # one compiled hull_xyz
 
 
 @njit(cache=True, error_model="numpy")
@@ -330,21 +336,17 @@ def hulls_xyz(X, Y, Z, bounds, normals, offsets):
 
 
 @njit(cache=True, error_model="numpy")
-def orient(centroids, covs, views, towards_views):
-    """Normals (K, 3), offsets (K,) [m] and eigenvalues (K, 3) [m^2] of the planes.
-
-    The eigen-decomposition of each covariance by LAPACK (``np.linalg.eigh``, as
-    :func:`base.fit_plane`), the normal (eigenvector of the smallest eigenvalue) turned
-    towards the plane's viewpoint when ``towards_views``, else upwards (+z), as
-    :func:`base.make_plane`; one compiled loop instead of batched numpy calls.
+def orient(centroids, eigvecs, views, towards_views):
+    """Normals (K, 3) and offsets (K,) [m] of the planes, as :func:`base.make_plane` orients
+    them: the eigenvector of the smallest eigenvalue (``eigvecs[k][:, 0]``, from
+    ``np.linalg.eigh`` as :func:`base.fit_plane`), turned towards the plane's viewpoint when
+    ``towards_views``, else upwards (+z); one compiled loop instead of batched numpy calls.
     """
     K = centroids.shape[0]
     normals = np.empty((K, 3))
     offsets = np.empty(K)
-    eigvals = np.empty((K, 3))
     for k in range(K):
-        w, V = np.linalg.eigh(covs[k])
-        nx, ny, nz = V[0, 0], V[1, 0], V[2, 0]
+        nx, ny, nz = eigvecs[k, 0, 0], eigvecs[k, 1, 0], eigvecs[k, 2, 0]
         cx, cy, cz = centroids[k, 0], centroids[k, 1], centroids[k, 2]
         off = nx * cx + ny * cy + nz * cz
         if towards_views:
@@ -354,9 +356,7 @@ def orient(centroids, covs, views, towards_views):
         if flip:
             nx, ny, nz, off = -nx, -ny, -nz, -off
         normals[k, 0], normals[k, 1], normals[k, 2], offsets[k] = nx, ny, nz, off
-        for a in range(3):
-            eigvals[k, a] = w[a]
-    return normals, offsets, eigvals
+    return normals, offsets
 
 
 def build_planes(points, idx, lab, num, origins, min_points):
@@ -381,7 +381,8 @@ def build_planes(points, idx, lab, num, origins, min_points):
     )
     if len(centroids) == 0:
         return [], labels
-    normals, offsets, eigvals = orient(centroids, covs, views, origins is not None)
+    eigvals, eigvecs = np.linalg.eigh(covs)  # LAPACK's compiled once in numpy, not in numba
+    normals, offsets = orient(centroids, eigvecs, views, origins is not None)
     polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0]).tolist()
