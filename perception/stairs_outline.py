@@ -235,13 +235,17 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     level = np.repeat(np.arange(L), count)
     key = level * 8.0 + ang  # levels in blocks (8 > 2 pi), angles ascending within
     order = np.argsort(key, kind="stable")
-    # Direction -n_e for every edge e against every level b.
-    q = np.arange(L)[None, :] * 8.0 + ((ang + np.pi) % two_pi)[:, None]  # (E, L)
-    pos = np.searchsorted(key[order], q, side="right") - 1
-    lo = start[None, :]
-    pos = np.where(pos < lo, lo + count[None, :] - 1, pos)  # below the block's first: wrap
-    far = V[nxt[order[pos]]]  # (E, L, 2): each level's vertex farthest against n_e
-    MT = N[:, None, 0] * far[..., 0] + N[:, None, 1] * far[..., 1] - sup[:, None]
+    # Direction -n_e of every edge e against every level b, queried in sorted order.
+    phi = (ang + np.pi) % two_pi
+    ps = np.argsort(phi, kind="stable")
+    q = np.arange(L)[:, None] * 8.0 + phi[ps][None, :]  # (L, E), ascending row-major
+    pos = np.searchsorted(key[order], q.ravel(), side="right").reshape(L, n) - 1
+    lo = start[:, None]
+    pos = np.where(pos < lo, lo + count[:, None] - 1, pos)  # below the block's first: wrap
+    far = nxt[order][pos]  # (L, E): each level's vertex farthest against n_e
+    proj = N[ps, 0] * V[:, 0][far] + N[ps, 1] * V[:, 1][far] - sup[ps]
+    MT = np.empty((n, L))
+    MT[ps] = proj.T
     GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
     own = -MT[np.arange(n), level]  # widths across own edges
     narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
