@@ -111,7 +111,7 @@ def find_segments(
     segments, directions = [], []
     for _ in range(config.max_directions):
         idx = np.flatnonzero(active)
-        result = ransac_direction(unit[idx], vectors[idx], config, rng)
+        result = ransac_direction(unit, vectors, config, rng, rows=idx)
         if result is None or result[1].sum() < min_support:
             break
         n, support = result

@@ -22,7 +22,8 @@ import math
 import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
-from perception.planes.two_point_voxel_kernels import block_orientation
+from perception.planes.two_point_slice_kernels import radix_argsort
+from perception.planes.two_point_voxel_kernels import block_orientation, cell_positions, flat_keys
 
 _LINE_RATIO = 0.05  # a block with lambda1 < this * lambda2 is a line, not a plane [-]
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])
@@ -50,9 +51,8 @@ def voxel_keys(
             two point sets are comparable when both use the same bounds (holding both).
     """
     lower, upper = bounds_of(points) if bounds is None else bounds
-    ijk = np.floor((points - lower) / cell).astype(np.int64) + 1
     dims = np.floor((upper - lower) / cell).astype(np.int64) + 3
-    flat = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    flat = flat_keys(np.ascontiguousarray(points, dtype=np.float64), lower, cell, dims[1], dims[2])
     offsets = (_OFFSETS[:, 0] * dims[1] + _OFFSETS[:, 1]) * dims[2] + _OFFSETS[:, 2]
     return flat, offsets
 
@@ -77,7 +77,7 @@ def local_orientation(points: np.ndarray, config: TwoPointConfig, query=None):
     cells, inverse, normals, planar = block_orientation(
         np.ascontiguousarray(points, dtype=np.float64),
         keys,
-        np.argsort(keys, kind="stable"),
+        radix_argsort(keys),
         offsets,
         config.local_planarity,
         _LINE_RATIO,
@@ -86,8 +86,10 @@ def local_orientation(points: np.ndarray, config: TwoPointConfig, query=None):
     if query is None:
         return normals[inverse], planar[inverse]
     qkeys = voxel_keys(query, config.local_cell, bounds)[0]
-    pos = np.minimum(np.searchsorted(cells, qkeys), len(cells) - 1)
-    return normals[pos], planar[pos] & (cells[pos] == qkeys)
+    pos = cell_positions(cells, qkeys, radix_argsort(qkeys))
+    found = pos >= 0
+    pos = np.maximum(pos, 0)
+    return normals[pos], planar[pos] & found
 
 
 def allowed(normals: np.ndarray, planar: np.ndarray, n: np.ndarray, config: TwoPointConfig):

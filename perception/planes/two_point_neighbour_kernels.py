@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from perception.planes.two_point_slice_kernels import radix_argsort
+
 
 @njit(cache=True)
 def grid_centroids(points: np.ndarray, size: float) -> np.ndarray:
@@ -55,7 +57,7 @@ def grid_centroids(points: np.ndarray, size: float) -> np.ndarray:
     flat = np.empty(n, np.int64)
     for i in range(n):
         flat[i] = ((ijk[i, 0] - lo[0]) * d1 + ijk[i, 1] - lo[1]) * d2 + ijk[i, 2] - lo[2]
-    order = np.argsort(flat, kind="mergesort")
+    order = radix_argsort(flat)
     cell = np.empty(n, np.int64)
     m = 0
     last = -1

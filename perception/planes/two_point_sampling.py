@@ -22,7 +22,8 @@ from perception.planes.two_point_neighbour_kernels import (
     grid_centroids,
     nearest_in_cells,
 )
-from perception.planes.two_point_voxel_kernels import best_candidate
+from perception.planes.two_point_slice_kernels import radix_argsort
+from perception.planes.two_point_voxel_kernels import best_candidate, perpendicular
 
 _SCORE_VECTORS = 1000  # vectors of V that score the RANSAC candidates (ours) [-]
 
@@ -74,7 +75,16 @@ def nearest_within(
     # The block offsets with dk = -1 (di, dj = -1, 0, 1): each starts a run of three keys.
     steps = offsets[0::3] + 1
     return nearest_in_cells(
-        query, qkeys, np.argsort(qkeys), centres, ckeys, np.argsort(ckeys), steps, lower, k, radius
+        query,
+        qkeys,
+        radix_argsort(qkeys),
+        centres,
+        ckeys,
+        radix_argsort(ckeys),
+        steps,
+        lower,
+        k,
+        radius,
     )
 
 
@@ -120,7 +130,12 @@ def sample_difference_vectors(
 
 
 def ransac_direction(
-    unit: np.ndarray, vectors: np.ndarray, config: TwoPointConfig, rng: np.random.Generator
+    unit: np.ndarray,
+    vectors: np.ndarray,
+    config: TwoPointConfig,
+    rng: np.random.Generator,
+    *,
+    rows: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """One RANSAC round on V: the normal most difference vectors are perpendicular to.
 
@@ -134,26 +149,32 @@ def ransac_direction(
         vectors: (M, 3) the same, raw [m].
         config: ``ransac_iterations``, ``angle_tolerance_deg``.
         rng: Source of randomness.
+        rows: Indices of the vectors taking part (ascending), default all; the same
+            draws and result as on ``unit[rows]``, ``vectors[rows]`` without copying them.
 
     Returns:
-        (unit normal, supporter mask (M,)), or None without a usable candidate.
+        (unit normal, supporter mask over ``rows`` (or M)), or None without a usable
+        candidate.
     """
-    if len(unit) < 3:
+    rows = np.arange(len(unit)) if rows is None else np.asarray(rows, dtype=np.int64)
+    m = len(rows)
+    if m < 3:
         return None
+    unit = np.ascontiguousarray(unit, dtype=np.float64)
     sin_tol = math.sin(math.radians(config.angle_tolerance_deg))
-    pairs = rng.integers(0, len(unit), size=(config.ransac_iterations, 2))
+    pairs = rows[rng.integers(0, m, size=(config.ransac_iterations, 2))]
     cross = np.cross(unit[pairs[:, 0]], unit[pairs[:, 1]])
     norms = np.linalg.norm(cross, axis=1)
     good = norms > 0.2
     if not good.any():
         return None
     candidates = cross[good] / norms[good, None]
-    sub = unit[rng.choice(len(unit), size=min(len(unit), _SCORE_VECTORS), replace=False)]
+    sub = unit[rows[rng.choice(m, size=min(m, _SCORE_VECTORS), replace=False)]]
     n = candidates[best_candidate(sub, candidates, sin_tol)]
     for _ in range(2):
-        sup = vectors[np.abs(unit @ n) < sin_tol]
+        sup = vectors[rows[perpendicular(unit, rows, n, sin_tol)]]
         if len(sup) < 3:
             break
         n = np.linalg.eigh(sup.T @ sup)[1][:, 0]
     n = n * (1.0 if n[np.argmax(np.abs(n))] > 0 else -1.0)
-    return n, np.abs(unit @ n) < sin_tol
+    return n, perpendicular(unit, rows, n, sin_tol)

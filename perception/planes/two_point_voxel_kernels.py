@@ -22,6 +22,37 @@ from perception.planes.scanline_fit import eigenvector, largest_eigenvalue, smal
 
 
 @njit(cache=True)
+def flat_keys(points: np.ndarray, lower: np.ndarray, cell: float, d1: int, d2: int):
+    """Flat voxel key per point, ``(i * d1 + j) * d2 + k`` with ``(i, j, k) =
+    floor((p - lower) / cell) + 1`` (``two_point_local.voxel_keys``, one pass)."""
+    out = np.empty(len(points), np.int64)
+    for t in range(len(points)):
+        i = np.int64(np.floor((points[t, 0] - lower[0]) / cell)) + 1
+        j = np.int64(np.floor((points[t, 1] - lower[1]) / cell)) + 1
+        k = np.int64(np.floor((points[t, 2] - lower[2]) / cell)) + 1
+        out[t] = (i * d1 + j) * d2 + k
+    return out
+
+
+@njit(cache=True)
+def cell_positions(cells: np.ndarray, keys: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Position of each key in the sorted unique ``cells``, -1 where absent.
+
+    Args:
+        cells: (V,) sorted distinct keys; keys: (Q,) keys; order: (Q,) an argsort of keys.
+    """
+    out = np.full(len(keys), -1, np.int64)
+    p = 0
+    for t in range(len(keys)):
+        k = keys[order[t]]
+        while p < len(cells) and cells[p] < k:
+            p += 1
+        if p < len(cells) and cells[p] == k:
+            out[order[t]] = p
+    return out
+
+
+@njit(cache=True)
 def voxel_neighbours(keys: np.ndarray, offsets: np.ndarray, order: np.ndarray):
     """Occupied voxels, the points of each, and each voxel's occupied 27-neighbourhood.
 
@@ -225,11 +256,21 @@ def best_candidate(sub: np.ndarray, candidates: np.ndarray, sin_tol: float) -> i
         n0, n1, n2 = candidates[c, 0], candidates[c, 1], candidates[c, 2]
         count = 0
         for i in range(len(sub)):
-            if abs(sub[i, 0] * n0 + sub[i, 1] * n1 + sub[i, 2] * n2) < sin_tol:
-                count += 1
+            count += abs(sub[i, 0] * n0 + sub[i, 1] * n1 + sub[i, 2] * n2) < sin_tol
         if count > best_count:
             best, best_count = c, count
     return best
+
+
+@njit(cache=True)
+def perpendicular(unit: np.ndarray, rows: np.ndarray, n: np.ndarray, sin_tol: float):
+    """Mask over ``rows`` of the unit vectors ``unit[rows]`` with ``|n . v| < sin_tol``."""
+    n0, n1, n2 = n[0], n[1], n[2]
+    out = np.empty(len(rows), np.bool_)
+    for t in range(len(rows)):
+        i = rows[t]
+        out[t] = abs(unit[i, 0] * n0 + unit[i, 1] * n1 + unit[i, 2] * n2) < sin_tol
+    return out
 
 
 @njit(cache=True)
