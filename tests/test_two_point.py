@@ -481,3 +481,79 @@ def test_bench_entry_point_times_saved_clouds(tmp_path, clean_scan, capsys):
     assert main(["--clouds", str(path), "--calls", "2"]) == 0
     out = capsys.readouterr().out
     assert "cloud0:" in out and "CPU median" in out and "all 2 calls" in out
+
+
+def test_band_neighbour_grid_equals_kdtree_query():
+    from scipy.spatial import cKDTree
+
+    from perception.planes.two_point_sampling import nearest_within
+
+    rng = np.random.default_rng(7)
+    # Points on three planes plus clutter, queries partly outside the centres' box.
+    centres = rng.uniform(-0.5, 0.5, size=(4000, 3)) * np.array([1.0, 1.0, 0.05])
+    centres = np.concatenate([centres, rng.uniform(-0.6, 0.6, size=(500, 3))])
+    query = np.concatenate([centres[rng.integers(0, len(centres), 2000)], rng.normal(size=(50, 3))])
+    for k, radius in ((16, 0.07), (2, 0.07), (5, 0.2)):
+        dist, index = nearest_within(query, centres, k, radius)
+        ref_dist, ref_index = cKDTree(centres).query(query, k=k, distance_upper_bound=radius)
+        # Same neighbours in the same order (exact), distances to 1e-15 m, inf where none.
+        np.testing.assert_array_equal(index, ref_index, err_msg=f"{k=} {radius=}")
+        np.testing.assert_array_equal(np.isinf(dist), np.isinf(ref_dist))
+        fin = np.isfinite(ref_dist)
+        np.testing.assert_allclose(dist[fin], ref_dist[fin], rtol=0, atol=1e-15)
+
+
+def test_voxel_centroids_and_centring_match_numpy():
+    from perception.planes.two_point_neighbour_kernels import finite_centred
+    from perception.planes.two_point_sampling import voxel_centroids
+
+    rng = np.random.default_rng(8)
+    pts = rng.normal(size=(5000, 3)) * 0.4
+    # Reference: np.unique voxel keys and weighted bincounts (the numpy formulation).
+    keys = np.floor(pts / 0.03).astype(np.int64)
+    keys -= keys.min(axis=0)
+    dims = keys.max(axis=0) + 1
+    _, inverse = np.unique((keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2],
+                           return_inverse=True)  # fmt: skip
+    sums = np.stack([np.bincount(inverse, weights=pts[:, a]) for a in range(3)], axis=1)
+    np.testing.assert_array_equal(voxel_centroids(pts, 0.03), sums / np.bincount(inverse)[:, None])
+    cloud = np.where(rng.random((len(pts), 1)) < 0.1, np.nan, pts + 5.0)
+    cloud[3, 1] = np.inf
+    valid, centred = finite_centred(cloud)
+    ref_valid = np.flatnonzero(np.isfinite(cloud).all(axis=1))
+    np.testing.assert_array_equal(valid, ref_valid)
+    kept = cloud[ref_valid]
+    np.testing.assert_array_equal(centred, kept - kept.mean(axis=0), err_msg="same bits")
+
+
+def test_ransac_on_active_rows_equals_ransac_on_their_copy(clean_scan):
+    config = TwoPointConfig()
+    pts = clean_scan.points[clean_scan.valid]
+    vectors, _ = sample_difference_vectors(pts - pts.mean(axis=0), config, np.random.default_rng(9))
+    unit = vectors / np.linalg.norm(vectors, axis=1)[:, None]
+    rows = np.flatnonzero(np.random.default_rng(10).random(len(unit)) < 0.6)
+    n_rows, sup_rows = ransac_direction(unit, vectors, config, np.random.default_rng(11), rows=rows)
+    n_copy, sup_copy = ransac_direction(
+        unit[rows], vectors[rows], config, np.random.default_rng(11)
+    )
+    np.testing.assert_array_equal(n_rows, n_copy, err_msg="same draws, same normal")
+    np.testing.assert_array_equal(sup_rows, sup_copy)
+
+
+def test_dense_groups_equal_numpy_neighbour_counts():
+    from perception.planes.two_point_local import voxel_keys
+    from perception.planes.two_point_slice_kernels import radix_argsort
+    from perception.planes.two_point_voxel_kernels import dense_groups, voxel_neighbours
+
+    rng = np.random.default_rng(12)
+    pts = rng.uniform(-0.5, 0.5, size=(3000, 3))
+    num = 4
+    chosen = rng.integers(-1, num, size=len(pts))
+    keys, offsets = voxel_keys(pts, 0.06)
+    voxel, order, starts, around = voxel_neighbours(keys, offsets, radix_argsort(keys))
+    members, bounds = dense_groups(voxel, order, starts, around, chosen, num, 3)
+    for p in range(num):
+        mine = np.flatnonzero(chosen == p)
+        # Reference: points of plane p in each point's block of 27 voxels (itself included).
+        count = np.array([np.isin(keys[mine], keys[i] + offsets).sum() for i in mine])
+        np.testing.assert_array_equal(members[bounds[p] : bounds[p + 1]], mine[count >= 3])
