@@ -33,10 +33,13 @@ viewpoints work alike.
 Speed (ours): directions, slices, clusters and merging run on a random subset of at most
 ``segment_max_points`` points; only the final reassignment labels every point (against the
 planes found, with their local orientation from the subset). The loops (each slicing pass,
-the local orientation, the merge adjacency, the reassignment, RANSAC scoring) are numba
-kernels (:mod:`~perception.planes.two_point_slice_kernels` and
-:mod:`~perception.planes.two_point_voxel_kernels`, single-threaded, compiled on first
-use and cached on disk) and the planes are built in one pass by
+the local orientation, the merge adjacency, the reassignment, RANSAC scoring and
+supporters, the neighbour search of V on a grid of 7 cm cells instead of a KD-tree) are
+numba kernels (:mod:`~perception.planes.two_point_slice_kernels`,
+:mod:`~perception.planes.two_point_voxel_kernels` and
+:mod:`~perception.planes.two_point_neighbour_kernels`, single-threaded, compiled on first
+use and cached on disk); every voxel grid is sorted by one stable radix sort, and the
+planes are built in one pass by
 :func:`~perception.planes.scanline_planes.build_planes` (the planes
 :func:`~perception.planes.base.make_plane` builds; the hull may start at another vertex);
 labels are the same as those of the numpy formulation.

@@ -10,7 +10,8 @@ grid of cells ``neighbour_max`` wide: every neighbour closer than ``neighbour_ma
 the query's cell or one of its 26 neighbours, which are nine runs of consecutive keys
 (the three cells along the last axis) in the centroids sorted by cell key. Same answer as
 the KD-tree (the k nearest, ascending distance, ``inf`` and index ``len(centres)`` where
-fewer were in range), found in about a tenth of the CPU time.
+fewer were in range), found in under half the CPU time (about 9 ms instead of 21 ms
+for |V| = 10000 on a 15000-point subset of a bench frame).
 
 :func:`finite_centred` prepares the points all steps work on (finite rows, centred).
 

@@ -6,7 +6,10 @@ from a random point to a random neighbour 2-7 cm away (paper's values), are perp
 to the normal of the plane both points lie on; RANSAC on V finds the normal that most of
 them are perpendicular to. Deviations, ours: the second points are voxel-grid centroids
 (``direction_voxel``), which keeps the neighbour search small, and the winning normal is
-refined as the smallest eigenvector of its supporters' scatter matrix.
+refined as the smallest eigenvector of its supporters' scatter matrix. The k nearest
+centroids are found on a uniform grid of ``neighbour_max`` cells
+(:func:`nearest_within`: the answer of a KD-tree build and query in under half their CPU
+time).
 """
 
 from __future__ import annotations

@@ -81,18 +81,62 @@ def voxel_neighbours(keys: np.ndarray, offsets: np.ndarray, order: np.ndarray):
     starts[m] = n
     cells = cells[:m]
     around = np.full((m, len(offsets)), -1, np.int64)
-    # Neighbour keys grow with the voxel's: one moving pointer per offset, O(27 m).
+    # Offsets in runs of three consecutive keys (the block's columns along the last
+    # axis, as two_point_local builds them): one pointer per run, the run's other cells
+    # follow it in the sorted cells.
+    run = 3 if len(offsets) % 3 == 0 else 1
+    for j in range(0, len(offsets), run):
+        for q in range(1, run):
+            if offsets[j + q] != offsets[j] + q:
+                run = 1
+    # Neighbour keys grow with the voxel's: one moving pointer per run, O(27 m).
     ptr = np.zeros(len(offsets), np.int64)
     for v in range(m):
-        for j in range(len(offsets)):
+        for j in range(0, len(offsets), run):
             target = cells[v] + offsets[j]
             p = ptr[j]
             while p < m and cells[p] < target:
                 p += 1
             ptr[j] = p
-            if p < m and cells[p] == target:
-                around[v, j] = p
+            for q in range(run):
+                if p < m and cells[p] == target + q:
+                    around[v, j + q] = p
+                    p += 1
     return voxel, order, starts[: m + 1], around
+
+
+@njit(cache=True)
+def voxel_planes(order, starts, label, num):
+    """Per voxel the distinct planes of its labelled points and their counts.
+
+    Args:
+        order, starts: :func:`voxel_neighbours` (points sorted by voxel).
+        label: (N,) plane per point, -1 for none; num: number of planes.
+
+    Returns:
+        (start (V + 1,) into the pairs (by voxel), plane (E,), count (E,)); within a
+        voxel, planes in order of first appearance.
+    """
+    m = len(starts) - 1
+    pair_start = np.zeros(m + 1, np.int64)
+    pair_plane = np.empty(len(label), np.int64)
+    pair_count = np.empty(len(label), np.int64)
+    slot = np.full(num, -1, np.int64)
+    e = 0
+    for v in range(m):
+        pair_start[v] = e
+        for t in range(starts[v], starts[v + 1]):
+            p = label[order[t]]
+            if p < 0:
+                continue
+            if slot[p] < pair_start[v]:
+                slot[p] = e
+                pair_plane[e] = p
+                pair_count[e] = 0
+                e += 1
+            pair_count[slot[p]] += 1
+    pair_start[m] = e
+    return pair_start, pair_plane[:e], pair_count[:e]
 
 
 @njit(cache=True)
@@ -130,9 +174,7 @@ def nearest_planes(
         (N,) chosen plane, -1 for none.
     """
     m = len(starts) - 1
-    owned = np.flatnonzero(label >= 0)
-    codes = np.unique(voxel[owned] * num + label[owned])
-    code_start = np.searchsorted(codes // num, np.arange(m + 1))
+    code_start, code_plane, _ = voxel_planes(order, starts, label, num)
     stamp = np.full(num, -1, np.int64)
     cand = np.empty(num, np.int64)
     out = np.full(len(points), -1, np.int64)
@@ -143,7 +185,7 @@ def nearest_planes(
             if u < 0:
                 continue
             for t in range(code_start[u], code_start[u + 1]):
-                p = codes[t] % num
+                p = code_plane[t]
                 if stamp[p] != v:
                     stamp[p] = v
                     cand[nc] = p
@@ -196,25 +238,7 @@ def dense_groups(voxel, order, starts, around, chosen, num, min_neighbours):
     """
     m = len(starts) - 1
     n = len(chosen)
-    # Per voxel, the distinct planes of its points and their counts (CSR by voxel).
-    pair_start = np.zeros(m + 1, np.int64)
-    pair_plane = np.empty(n, np.int64)
-    pair_count = np.empty(n, np.int64)
-    slot = np.full(num, -1, np.int64)
-    e = 0
-    for v in range(m):
-        pair_start[v] = e
-        for t in range(starts[v], starts[v + 1]):
-            p = chosen[order[t]]
-            if p < 0:
-                continue
-            if slot[p] < pair_start[v]:
-                slot[p] = e
-                pair_plane[e] = p
-                pair_count[e] = 0
-                e += 1
-            pair_count[slot[p]] += 1
-    pair_start[m] = e
+    pair_start, pair_plane, pair_count = voxel_planes(order, starts, chosen, num)
     keep = np.zeros(n, np.bool_)
     total = np.zeros(num, np.int64)
     for v in range(m):
