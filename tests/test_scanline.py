@@ -366,3 +366,59 @@ def test_merge_with_many_labels_takes_the_sorting_path():
     big, num = scanline_refine.merge(m, label, 3001, src, dst, st, en, 1.5, 1e-4)
     np.testing.assert_array_equal(big, [0, 0, 0, 0])
     assert num == 1
+
+
+def test_positive_definite_test_matches_smallest_eigenvalue():
+    """The seed shortcut's test (C - tau I positive definite) agrees with the eigenvalues."""
+    from perception.planes.scanline_regions import _positive_definite
+
+    rng = np.random.default_rng(7)
+    for cov in _random_covariances(rng, 60):
+        lam0 = np.linalg.eigvalsh(cov)[0]
+        a, b, c, d, e, f = cov[0, 0], cov[0, 1], cov[0, 2], cov[1, 1], cov[1, 2], cov[2, 2]
+        for tau in (0.5 * lam0, 0.99 * lam0, 1.01 * lam0, 2.0 * lam0 + 1e-12):
+            # Away from tau = lam0 (1 % margin, far above rounding) the answer is exact.
+            assert _positive_definite(a, b, c, d, e, f, tau) == (lam0 > tau), (lam0, tau)
+
+
+def test_seed_order_matches_lexsort():
+    """Seeds ordered by the compiled kernel as the numpy formulation orders them: floored
+    keys first by more points, then by key, more points, index (np.lexsort)."""
+    from perception.planes.scanline_regions import _order_floored, _ordered
+
+    rng = np.random.default_rng(8)
+    floor = 0.008
+    for n in (0, 1, 7, 300):
+        key = np.where(rng.random(n) < 0.5, floor, floor + rng.integers(0, 5, n) * 1e-3)
+        minus_points = -rng.integers(10, 15, n).astype(np.float64)  # many ties
+        tri = rng.integers(0, 1000, (n, 3))
+        floored, rest = _order_floored(key, minus_points, floor)
+        rest = rest[np.lexsort((minus_points[rest], key[rest]))]
+        expected = tri[np.concatenate((floored, rest)).astype(np.int64)]
+        np.testing.assert_array_equal(_ordered(tri, key, minus_points, floor), expected)
+
+
+def test_line_moments_are_the_direct_sums():
+    """Segment moments from the per-group prefix sums equal the sums over each segment's
+    points (to 1e-9 relative: rounding of the prefix differences only)."""
+    from perception.planes.scanline_lines import extract_lines, valid_points
+
+    rng = np.random.default_rng(4)
+    cloud = nodding_lidar_scan(
+        straight_stairs(STEPS, RISE, GOING, WIDTH), noise_sigma=0.01, rng=rng
+    )
+    cfg = ScanlineConfig()
+    _, row, _, x, y, z = valid_points(np.ascontiguousarray(cloud.points), cloud.shape[1])
+    for v in (x, y, z):
+        v -= v.mean()
+    st, en, m, sigma = extract_lines(
+        x, y, z, row, cfg.gap_distance, cfg.run_length, cfg.split_factor,
+        cfg.min_line_points, cfg.min_line_length, cfg.sigma_floor, cfg.max_split_rounds,
+    )  # fmt: skip
+    assert len(st) > 100
+    for i in range(len(st)):
+        p = np.c_[x[st[i] : en[i]], y[st[i] : en[i]], z[st[i] : en[i]]]
+        S = p.T @ p
+        direct = [len(p), *p.sum(0), S[0, 0], S[0, 1], S[0, 2], S[1, 1], S[1, 2], S[2, 2]]
+        np.testing.assert_allclose(m[i], direct, rtol=1e-9, atol=1e-9, err_msg=f"segment {i}")
+    assert np.all(sigma >= cfg.sigma_floor)

@@ -48,7 +48,7 @@ hulls as :func:`perception.planes.base.make_plane` computes them) and
 :mod:`~perception.planes.scanline_sort` (the one stable sort the kernels share).
 :mod:`~perception.planes.scanline_bench` times it. The first call of a process loads the
 compiled kernels from numba's cache (about 1 s), or compiles them when there is none
-(30-40 s of CPU once per checkout on the shared 2-core machine).
+(35-45 s of CPU once per checkout on the shared 2-core machine).
 """
 
 from __future__ import annotations
