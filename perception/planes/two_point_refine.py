@@ -56,8 +56,8 @@ def merge(points: np.ndarray, segments: list[Segment], config: TwoPointConfig) -
     keys, offsets = voxel_keys(points, config.merge_cell)
     idx = np.concatenate([s.indices for s in segments])
     seg = np.repeat(np.arange(len(segments)), [len(s.indices) for s in segments])
-    voxel, _, _, around = voxel_neighbours(keys[idx], offsets, radix_argsort(keys[idx]))
-    adjacent = segment_adjacency(voxel, around, seg, len(segments))
+    _, order, starts, around = voxel_neighbours(keys[idx], offsets, radix_argsort(keys[idx]))
+    adjacent = segment_adjacency(order, starts, around, seg, len(segments))
     close = _close(segments, config) & adjacent
     parent = list(range(len(segments)))
 

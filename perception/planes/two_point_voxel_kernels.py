@@ -374,17 +374,15 @@ def block_orientation(pts, keys, order, offsets, planarity, line_ratio, min_supp
 
 
 @njit(cache=True)
-def segment_adjacency(voxel, around, seg, num):
+def segment_adjacency(order, starts, around, seg, num):
     """(S, S) mask of segments occupying neighbouring (26-connected) or the same voxels.
 
     Args:
-        voxel: (M,) voxel index of each segment point; around: (V, 27) of
-            :func:`voxel_neighbours` (over the same points).
+        order, starts, around: :func:`voxel_neighbours` over the segment points.
         seg: (M,) segment of each point; num: number of segments.
     """
     m = around.shape[0]
-    codes = np.unique(voxel * num + seg)
-    start = np.searchsorted(codes // num, np.arange(m + 1))
+    start, plane, _ = voxel_planes(order, starts, seg, num)
     adj = np.zeros((num, num), np.bool_)
     for v in range(m):
         for j in range(around.shape[1]):
@@ -393,5 +391,5 @@ def segment_adjacency(voxel, around, seg, num):
                 continue
             for a in range(start[v], start[v + 1]):
                 for b in range(start[u], start[u + 1]):
-                    adj[codes[a] % num, codes[b] % num] = True
+                    adj[plane[a], plane[b]] = True
     return adj
