@@ -155,7 +155,13 @@ def reconstruct(
     front = attach_risers(chain, risers, floor, vp_xy, cfg)
 
     lines = edge_lines(chain, front, viewpoint, cfg)
-    share_outline_edges(chain, lines, cfg.shared_edge_max_gap, cfg.edge_merge_deg)
+    share_outline_edges(
+        chain,
+        lines,
+        cfg.shared_edge_max_gap,
+        cfg.edge_merge_deg,
+        both=cfg.shared_edge_sides == "both",
+    )
     results = [
         tread_record(k, chain, front, e[0], e[2], cfg, front_seg=e[4])
         for k, e in enumerate(lines)
@@ -196,15 +202,18 @@ def reconstruct(
         p_f = m_f if landing else r["p_f"]  # where the walking line crosses the front edge
         c_xy = (p_f[0] + ux * depth / 2, p_f[1] + uy * depth / 2)
         conf = cfg.confidence_no_riser + cfg.confidence_per_riser * (r["risers"] + landing)
+        # A partly seen tread's plane is fitted to a strip: its tilt is not extrapolated
+        # over the completed outline (its points' mean height is kept, flat).
+        z_of = (lambda q, z=lv.z: z) if r.get("partial") else lv.z_xy
         treads.append(
             Tread(
                 index=k,
-                center=np.array([c_xy[0], c_xy[1], lv.z_xy(c_xy)]),
+                center=np.array([c_xy[0], c_xy[1], z_of(c_xy)]),
                 yaw=math.atan2(uy, ux),
                 rise=float(r["rise"]),
                 depth=float(depth),
                 width=float(width),
-                polygon=np.array([(x, y, lv.z_xy((x, y))) for x, y in outline.tolist()]),
+                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline.tolist()]),
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
             )

@@ -73,6 +73,12 @@ class StairConfig:
     """A tread's back side and the next tread's front side, both taken from their
     outlines, closer than this are one edge: both take the line midway [m] (each outline
     is pushed out by the range noise, one forwards, the other backwards)."""
+    shared_edge_sides: Literal["both", "front"] = "front"
+    """Which of two facing outline sides take the line midway: ``both``, or only the upper
+    tread's ``front`` (the lower tread keeps its back side). Lidar single scans, seed 0
+    bench frames: depth 1.02 / 0.79 cm (scan-line / two-point) with ``both``, 1.16 / 0.89 cm
+    with ``front``; with ``both`` the lidar mission of seed 4 fell (pelvis tilt 40.1 deg,
+    on a model closer to the truth), so ``front`` is the default."""
     partial_depth_fraction: float = 0.75
     """A tread with its front from the outline and its back from a riser, shallower than
     this fraction of the median depth of the treads with both risers, has its front out
@@ -113,6 +119,8 @@ class StairConfig:
             "max_turn_deg",
             "winder_min_turn_deg",
         )
+        if self.shared_edge_sides not in ("both", "front"):
+            raise ConfigError("stairs.shared_edge_sides", self.shared_edge_sides, "both or front")
         if self.walking_line not in ("auto", "midpoints", "extents"):
             raise ConfigError(
                 "stairs.walking_line", self.walking_line, "auto, midpoints or extents"

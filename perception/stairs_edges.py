@@ -197,7 +197,9 @@ def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bo
     return p0, p1, far
 
 
-def share_outline_edges(chain: list[Level], lines: list, max_gap: float, max_deg: float) -> None:
+def share_outline_edges(
+    chain: list[Level], lines: list, max_gap: float, max_deg: float, *, both: bool = True
+) -> None:
     """One edge between two treads whose facing sides both come from their outlines.
 
     A tread's back side and the next tread's front side are the same line in the world
@@ -205,7 +207,8 @@ def share_outline_edges(chain: list[Level], lines: list, max_gap: float, max_deg
     the beams: the lower tread's beyond the riser (the riser's lowest returns fall within
     the tread plane's tolerance), the upper tread's in front of its nosing. When the two
     lines are within ``max_deg`` [deg] of parallel and ``max_gap`` [m] of each other,
-    both are replaced, in place, by the line midway (the bisector of the two).
+    both (``both``; else only the upper tread's front side) are replaced, in place, by the
+    line midway (the bisector of the two).
 
     Args:
         chain: Treads bottom to top.
@@ -233,7 +236,9 @@ def share_outline_edges(chain: list[Level], lines: list, max_gap: float, max_deg
         nx, ny = ax + bx, ay + by
         s = math.hypot(nx, ny)
         mid = (nx / s, ny / s, (ac + bc) / s)
-        lo[2], hi[0] = mid, mid
+        hi[0] = mid
+        if both:
+            lo[2] = mid
         if len(hi) > 4:
             hi[4] = None  # a front edge segment computed for the old line
 

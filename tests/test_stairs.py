@@ -533,10 +533,15 @@ def test_facing_outline_sides_share_the_line_midway():
         groups.append(
             sample_polygon(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), t.height, 0.02)
         )
-    model = reconstruct(planes_from_groups(groups))
+    model = reconstruct(planes_from_groups(groups), StairConfig(shared_edge_sides="both"))
     assert len(model.treads) == len(truth.treads)
     for k, (e, t) in enumerate(zip(model.treads, truth.treads, strict=True)):
         extra = 0.02 if k == 0 else 0.0  # the first front edge keeps its 2 cm
+        np.testing.assert_allclose(e.depth, t.depth + extra, atol=TOL, err_msg=f"tread {k}")
+    # The default moves only the upper tread's front side: each tread keeps its back 2 cm.
+    model = reconstruct(planes_from_groups(groups))
+    for k, (e, t) in enumerate(zip(model.treads, truth.treads, strict=True)):
+        extra = 0.04 if k == 0 else 0.02
         np.testing.assert_allclose(e.depth, t.depth + extra, atol=TOL, err_msg=f"tread {k}")
 
 
