@@ -5,13 +5,15 @@ fit of the inliers, normal towards the sensor or up, convex hull of the inliers 
 on the plane in the same in-plane basis), computed for all planes in one pass over the
 points instead of one numpy / Qhull round trip per plane:
 
-- the inliers' means and centred covariances in a numba kernel, their eigen-decomposition
-  in one batched ``numpy.linalg.eigh`` call;
-- the hull by Andrew's monotone chain (Andrew 1979) in numba, after discarding, in the
-  pass that projects the points, those strictly inside the octagon of the extreme points
-  in 8 directions (Akl & Toussaint 1978) of a subsample of about 256 points (its vertices
-  are points of the set, so the hull is exact), which leaves about a tenth of the points
-  (those near straight noisy edges) to sort. Like
+- the inliers' means and centred covariances in a numba kernel, which also gathers their
+  coordinates into contiguous arrays (plane by plane) for the hulls; the
+  eigen-decomposition in one batched ``numpy.linalg.eigh`` call, the normals oriented in
+  one compiled loop;
+- the hull by Andrew's monotone chain (Andrew 1979) in numba, after discarding the points
+  strictly inside the octagon of the extreme points in 8 directions (Akl & Toussaint 1978)
+  of a subsample of about 256 points (its vertices are points of the set, so the hull is
+  exact), a test without loop-carried state on the contiguous coordinates (SIMD code),
+  which leaves about a tenth of the points (those near straight noisy edges) to sort. Like
   Qhull's 2-D hull it is counter-clockwise and has no collinear vertices (its first vertex
   may differ); when all projected points are collinear the polygon is their two extreme
   points along the first in-plane axis, as in :func:`perception.planes.base.hull_polygon`.
@@ -306,17 +308,6 @@ def hull_xyz(X, Y, Z, normal, offset, inside):
         out[t, 1] = py - d * ny
         out[t, 2] = pz - d * nz
     return out
-
-
-@njit(cache=True, error_model="numpy")
-def hulls(points, members, bounds, normals, offsets):
-    """:func:`hull` of every plane: vertices (P, 3) [m] concatenated, and their bounds."""
-    N = len(members)
-    X, Y, Z = np.empty(N), np.empty(N), np.empty(N)
-    for t in range(N):
-        i = members[t]
-        X[t], Y[t], Z[t] = points[i, 0], points[i, 1], points[i, 2]
-    return hulls_xyz(X, Y, Z, bounds, normals, offsets)
 
 
 @njit(cache=True, error_model="numpy")
