@@ -66,6 +66,9 @@ class StairConfig:
     winder_min_turn_deg: float = 4.0
     """A tread whose front and back edges turn by at least this is a winder: runs of
     winders share one axis and one walking line (:mod:`perception.stairs_winders`) [deg]."""
+    winder_turn_tolerance_deg: float = 5.0
+    """A winder whose turn differs from its run's median turn by more than this keeps its
+    own walking line [deg]."""
     winder_axis_tolerance: float = 0.10
     """A winder's edge lines must pass this close to its run's axis to take the run's
     walking line [m]."""
@@ -118,6 +121,7 @@ class StairConfig:
             "edge_search_deg",
             "max_turn_deg",
             "winder_min_turn_deg",
+            "winder_turn_tolerance_deg",
         )
         if self.shared_edge_sides not in ("both", "front"):
             raise ConfigError("stairs.shared_edge_sides", self.shared_edge_sides, "both or front")

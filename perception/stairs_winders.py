@@ -16,7 +16,9 @@ least-squares intersection of all their edge lines, the walking radius the middl
 union of their edges' radial extents about it, and each winder's depth the distance
 between its edge lines where they cross that circle, its centre the chord's midpoint.
 A winder whose edges pass farther than ``winder_axis_tolerance`` (10 cm, ours) from the
-axis keeps its own walking line.
+axis, or whose turn differs from the run's median turn by more than
+``winder_turn_tolerance_deg`` (5 deg, ours: a back side from a ragged outline), keeps its
+own walking line and takes no part in the axis and radii.
 
 Conventions: world z up; edge lines are ``n . q = c`` in xy, unit ``n`` along the ascent.
 """
@@ -100,14 +102,17 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
         seen = [r for r in rs if not r.get("partial")]
         if not seen:
             continue
+        turn = sorted(_turn(r["line_f"], r["line_b"]) for r in seen)[len(seen) // 2]
+        # Winders turning unlike the run (an edge from a ragged outline) keep their own.
+        tol = math.radians(cfg.winder_turn_tolerance_deg)
+        seen = [r for r in seen if abs(_turn(r["line_f"], r["line_b"]) - turn) <= tol]
         axis = _axis([ln for r in seen for ln in (r["line_f"][:3], r["line_b"][:3])])
         if axis is None:
             continue
         ends = [p for r in seen for p in (*r["f"], *r["b"])]
         radii = [math.dist(p, axis) for p in ends]
         radius = 0.5 * (min(radii) + max(radii))
-        turn = sorted(_turn(r["line_f"], r["line_b"]) for r in seen)[len(seen) // 2]
-        for r in rs:
+        for r in [r for r in rs if r.get("partial") or any(r is q for q in seen)]:
             if r.get("partial"):
                 # Front out of view: the back edge turned back by the run's turn about the
                 # axis (the distance of a line from the axis is kept).
