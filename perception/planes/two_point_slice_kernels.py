@@ -33,6 +33,16 @@ def _find(parent: np.ndarray, i: int) -> int:
 
 
 @njit(cache=True)
+def _union(parent: np.ndarray, c: int, p: int) -> None:
+    """Join the sets of ``c`` and ``p``; the smaller root stays the root."""
+    a, b = _find(parent, c), _find(parent, p)
+    if a < b:
+        parent[b] = a
+    elif b < a:
+        parent[a] = b
+
+
+@njit(cache=True)
 def grid_component_labels(keys: np.ndarray, row: int, order: np.ndarray) -> np.ndarray:
     """Connected components of occupied cells, 8-connected, labelled per point.
 
@@ -58,24 +68,21 @@ def grid_component_labels(keys: np.ndarray, row: int, order: np.ndarray) -> np.n
             m += 1
         cell_of[order[t]] = m - 1
     parent = np.arange(m)
-    # Forward neighbours (j + 1; i + 1 with j - 1, j, j + 1): their keys grow with the
-    # cell's, so one moving pointer per offset finds them in O(m).
-    steps = np.array([1, row - 1, row, row + 1], np.int64)
-    ptr = np.zeros(4, np.int64)
+    # Forward neighbours: j + 1 is the next occupied cell if any; (i + 1, j - 1 .. j + 1)
+    # are three consecutive keys that grow with the cell's, so one moving pointer finds
+    # them in O(m).
+    p = 0
     for c in range(m):
-        for q in range(4):
-            target = cells[c] + steps[q]
-            p = ptr[q]
-            while p < m and cells[p] < target:
-                p += 1
-            ptr[q] = p
-            if p < m and cells[p] == target:
-                a, b = _find(parent, c), _find(parent, p)
-                if a != b:
-                    if a < b:
-                        parent[b] = a
-                    else:
-                        parent[a] = b
+        if c + 1 < m and cells[c + 1] == cells[c] + 1:
+            _union(parent, c, c + 1)
+        target = cells[c] + row - 1
+        while p < m and cells[p] < target:
+            p += 1
+        q = p
+        for d in range(3):
+            if q < m and cells[q] == target + d:
+                _union(parent, c, q)
+                q += 1
     label = np.full(m, -1, np.int64)
     nxt = 0
     for c in range(m):
