@@ -31,21 +31,21 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
         except (QhullError, ValueError):
             pass
     srt = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()
-    return np.array(_chain(srt)[:-1] + _chain(srt[::-1])[:-1])
-
-
-def _chain(srt: list) -> list:
-    """One half of Andrew's monotone chain over points sorted along x (cross inlined)."""
-    out: list = []
+    lower: list = []
+    upper: list = []
     for p in srt:
-        px, py = p
-        while len(out) >= 2:
-            (ox, oy), (ax, ay) = out[-2], out[-1]
-            if (ax - ox) * (py - oy) - (ay - oy) * (px - ox) > 1e-15:
-                break
-            out.pop()
-        out.append(p)
-    return out
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 1e-15:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(srt):
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 1e-15:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _cross(o, a, b) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
 # ---------------------------------------------------------------- intermediate records
@@ -136,71 +136,43 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
-    """Orient every outline counter-clockwise, drop repeated vertices, replace dented
-    outlines by their convex hulls, and store each level's edges, their lengths and unit
-    outward normals (batched over all levels; levels already prepared are skipped;
-    ``convex``: the hulls were just taken, do not take them again)."""
+def prepare_outlines(levels: list[Level]) -> None:
+    """Orient every outline counter-clockwise, drop repeated vertices, and store each
+    level's edges, their lengths and unit outward normals (batched over all levels; levels
+    already prepared are skipped)."""
     levels = [lv for lv in levels if lv.normals is None]
     if not levels:
         return
     L = len(levels)
-    polys = [lv.poly for lv in levels]
-    count = np.array([len(p) for p in polys])
+    count = np.array([len(lv.poly) for lv in levels])
     start = np.zeros(L, dtype=np.intp)
     np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate(polys)
+    V = np.concatenate([lv.poly for lv in levels])
     nxt = np.arange(1, len(V) + 1)
     nxt[start + count - 1] = start
     W = V[nxt]
-    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
-    if area.min() < 0:
-        # Clockwise outlines: reverse them in the batch (same vertices, so no new repeats).
-        order = np.arange(len(V))
-        for k in np.flatnonzero(area < 0).tolist():
-            lo, hi = start[k], start[k] + count[k]
-            order[lo:hi] = order[lo:hi][::-1]
-            levels[k]._poly, levels[k]._list = polys[k][::-1], None
-        V = V[order]
-        W = V[nxt]
     E = W - V
     length = np.hypot(E[:, 0], E[:, 1])
-    if length.min() < 1e-9:  # repeated vertices (rare)
-        return _prepare_each(levels)
-    # Reflex vertices (an outline projected onto a tilted plane may dent by a fraction of
-    # a millimetre): those outlines become their convex hulls, as the gaps need.
-    En = E[nxt]
-    reflex = E[:, 0] * En[:, 1] - E[:, 1] * En[:, 0] < -1e-12 * length * length[nxt]
-    if reflex.any():
-        for k in np.flatnonzero(np.logical_or.reduceat(reflex, start)).tolist():
-            hull = convex_hull_xy(levels[k].poly)
-            if len(hull) >= 3:
-                levels[k]._poly, levels[k]._list = hull, None
-        return prepare_outlines(levels, convex=True) if not convex else _prepare_each(levels)
-    N = np.empty_like(E)
-    N[:, 0], N[:, 1] = E[:, 1] / length, -E[:, 0] / length
+    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
+    redo = [False] * L
+    if area.min() < 0 or length.min() < 1e-9:
+        # Rare: clockwise or repeated vertices. Fix those outlines and redo only them.
+        for k, lv in enumerate(levels):
+            sl = slice(start[k], start[k] + count[k])
+            keep = length[sl] > 1e-9
+            if not keep.all() and keep.sum() >= 3:
+                lv.poly, redo[k] = lv.poly[keep], True
+            if area[k] < 0:
+                lv.poly, redo[k] = lv.poly[::-1], True
+    N = E[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
     bounds = np.append(start, len(V)).tolist()
     for k, lv in enumerate(levels):
-        lo, hi = bounds[k], bounds[k + 1]
-        lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
-        lv._edge_lists = None
-
-
-def _prepare_each(levels: list[Level]) -> None:
-    """:func:`prepare_outlines` one level at a time, dropping every repeated vertex."""
-    for lv in levels:
-        poly = lv.poly
-        while len(poly) > 3:
-            e = np.roll(poly, -1, 0) - poly
-            keep = np.hypot(e[:, 0], e[:, 1]) >= 1e-9
-            if keep.all() or keep.sum() < 3:
-                break
-            poly = poly[keep]
-        lv.poly = poly
-        e = np.roll(poly, -1, 0) - poly
-        length = np.hypot(e[:, 0], e[:, 1])
-        lv.edges, lv.lengths = e, length
-        lv.normals = e[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
+        if not redo[k]:
+            lo, hi = bounds[k], bounds[k + 1]
+            lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
+            lv._edge_lists = None
+    if any(redo):
+        prepare_outlines([lv for lv, r in zip(levels, redo, strict=True) if r])
 
 
 def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -212,49 +184,7 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     closest features are two corners; negative when the outlines overlap (minus the
     smallest penetration depth along those normals). Extents are the widths
     across each level's own edge normals (for a rectangle: its depth and its width).
-
-    Each separation needs the vertex of the other outline farthest against the edge
-    normal: on a counter-clockwise convex outline the outward edge normals turn
-    monotonically, and the vertex after edge ``k`` is the farthest for every direction
-    between normals ``k`` and ``k + 1``, so one sorted search over all levels' normal
-    angles finds it (E x L look-ups instead of the E x V product of
-    :func:`gaps_and_extents_dense`; the same values).
     """
-    L = len(levels)
-    count = np.array([len(lv.poly) for lv in levels])
-    start = np.zeros(L, dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate([lv.poly for lv in levels])
-    N = np.concatenate([lv.normals for lv in levels])
-    n = len(V)
-    sup = N[:, 0] * V[:, 0] + N[:, 1] * V[:, 1]  # vertex k lies on edge k
-    nxt = np.arange(1, n + 1)
-    nxt[start + count - 1] = start
-    two_pi = 2.0 * np.pi
-    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi
-    level = np.repeat(np.arange(L), count)
-    key = level * 8.0 + ang  # levels in blocks (8 > 2 pi), angles ascending within
-    order = np.argsort(key, kind="stable")
-    # Direction -n_e of every edge e against every level b, queried in sorted order.
-    phi = (ang + np.pi) % two_pi
-    ps = np.argsort(phi, kind="stable")
-    q = np.arange(L)[:, None] * 8.0 + phi[ps][None, :]  # (L, E), ascending row-major
-    pos = np.searchsorted(key[order], q.ravel(), side="right").reshape(L, n) - 1
-    lo = start[:, None]
-    pos = np.where(pos < lo, lo + count[:, None] - 1, pos)  # below the block's first: wrap
-    far = nxt[order][pos]  # (L, E): each level's vertex farthest against n_e
-    proj = N[ps, 0] * V[:, 0][far] + N[ps, 1] * V[:, 1][far] - sup[ps]
-    MT = np.empty((n, L))
-    MT[ps] = proj.T
-    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
-    own = -MT[np.arange(n), level]  # widths across own edges
-    narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
-    return np.maximum(GT, GT.T), narrow, longest
-
-
-def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`gaps_and_extents` by the dense (edges x vertices) product: the reference
-    the support-vertex search is tested against."""
     L = len(levels)
     count = np.array([len(lv.poly) for lv in levels])
     start = np.zeros(L, dtype=np.intp)
@@ -272,26 +202,6 @@ def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray,
     return np.maximum(GT, GT.T), narrow, longest
 
 
-def extents_padded(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
-    """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, batched: outlines
-    and edge normals padded to the largest outline by repeating their first entry (which
-    changes no extent)."""
-    L = len(levels)
-    if L == 0:
-        return np.empty(0), np.empty(0)
-    count = np.array([len(lv.poly) for lv in levels])
-    start = np.zeros(L, dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
-    m = int(count.max())
-    col = np.arange(m)
-    idx = start[:, None] + np.where(col < count[:, None], col, 0)  # (L, m)
-    V = np.concatenate([lv.poly for lv in levels])[idx]  # (L, m, 2)
-    N = np.concatenate([lv.normals for lv in levels])[idx]
-    proj = np.einsum("lvk,lek->lve", V, N)
-    width = proj.max(axis=1) - proj.min(axis=1)  # (L, m): across each edge normal
-    return width.min(axis=1), width.max(axis=1)
-
-
 def extents_each(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
     """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, one level at a time."""
     narrow, longest = np.empty(len(levels)), np.empty(len(levels))
@@ -306,8 +216,6 @@ __all__ = [
     "Level",
     "convex_hull_xy",
     "extents_each",
-    "extents_padded",
     "gaps_and_extents",
-    "gaps_and_extents_dense",
     "prepare_outlines",
 ]
