@@ -164,11 +164,11 @@ def _stereo_labels(model: mujoco.MjModel, data: mujoco.MjData, cloud, faces) -> 
 
 def _scan(world, controller, config, rig, rng, name: str) -> LabelledFrame:
     faces = world_faces(world.model, world.data)
-    # Stereo first, as in stand_and_scan and the mission: the rig's look-around views
-    # merged into one depth image; then the sweep.
+    # The sweep first, as the default (lidar-only) mission takes it, with no look-around
+    # before it; then the stereo mission's look-around views, merged into one depth image.
+    lidar_scan = stand_and_scan(world, controller, lidar=config.lidar, stereo=None, rng=rng)
     s = stand_and_scan(world, controller, lidar=None, stereo=rig, rng=rng)
     stereo_labels = _stereo_labels(world.model, world.data, s.clouds["stereo"], faces)
-    lidar_scan = stand_and_scan(world, controller, lidar=config.lidar, stereo=None, rng=rng)
     return LabelledFrame(
         name=name,
         clouds={"lidar": lidar_scan.clouds["lidar"], "stereo": s.clouds["stereo"]},
