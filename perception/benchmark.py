@@ -178,8 +178,9 @@ def evaluate_frames(
 
     The planes go to :func:`perception.stairs.reconstruct` as in
     :func:`perception.pipeline.perceive` (robust outlines with the config's
-    ``outline_quantile``), without the sole-based registration, which is our addition and
-    not part of the compared methods. One untimed call on the first frame comes first
+    ``outline_quantile``), first without the sole-based registration (our addition, not
+    part of the compared methods), then, when the frames carry sole poses, with it (the
+    ``registered`` rows). One untimed call on the first frame comes first
     (imports and compiled kernels load there); its wall time is ``first_call_ms``.
 
     Args:
@@ -217,8 +218,9 @@ def evaluate_frames(
         raise ConfigError("--repeats", repeats, ">= 1")
     if choice is None:
         choice = choice_for(method, sensor, perception=perception, stereo_raw=stereo_raw)
+    pcfg = perception if perception is not None else PerceptionConfig()
     if stairs is None:
-        stairs = (perception or PerceptionConfig()).stairs_for(sensor)
+        stairs = pcfg.stairs_for(sensor)
     method, segmenter_config = choice.method, choice.config
     segment = segmenter(method)
     if choice.depth_filter:
@@ -239,7 +241,7 @@ def evaluate_frames(
         w0 = time.perf_counter()
         segment(frames[0].clouds[sensor], segmenter_config)
         first_call_ms = (time.perf_counter() - w0) * 1e3
-    quantile = (perception or PerceptionConfig()).outline_quantile
+    quantile = pcfg.outline_quantile
     for frame in frames:
         cloud = frame.clouds[sensor]
         for _ in range(repeats):
@@ -275,7 +277,7 @@ def evaluate_frames(
                 frame.extra["T_world_soles"],
                 viewpoint=viewpoint,
                 floor_height=stairs.floor_height,
-                config=(perception or PerceptionConfig()).registration,
+                config=pcfg.registration,
             )
             reg_planes = [reg.apply_plane(p) for p in planes]
             try:

@@ -287,7 +287,7 @@ def perceive(
             planes,
             T_world_soles,
             viewpoint=viewpoint,
-            floor_height=(stairs or StairConfig()).floor_height,
+            floor_height=stairs.floor_height,
             reference=reference,
             config=registration,
         )
