@@ -146,7 +146,8 @@ def tread_edges(tread: Tread) -> tuple[np.ndarray, np.ndarray]:
     if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
         poly = poly[::-1]
     edges = np.roll(poly, -1, axis=0) - poly
-    normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+    length = np.maximum(np.linalg.norm(edges, axis=1), 1e-12)  # a repeated vertex: no NaN
+    normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / length[:, None]
     return poly, normals
 
 

@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     for sensor, cloud in scan.clouds.items():
         visible = visible_surfaces(cloud, truth)
         for method in methods:
-            res = perceive(  # as the mission perceives, without the sole registration
+            res = perceive(  # the config's stairs and outlines; no registration, no outlier filter
                 cloud,
                 sensor=sensor,
                 method=method,

@@ -54,7 +54,6 @@ from sim.climb import ClimbResult, climb
 from sim.controller import WholeBodyController
 from sim.mission_config import MissionConfig
 from sim.mission_policy import (
-    SURFACE_TOL,
     lead_foot,
     next_target,
     surface_under_feet,
@@ -63,7 +62,7 @@ from sim.mission_policy import (
 from sim.mission_report import MissionReport
 from sim.scan_perception import perceive_scan
 from sim.scanning import Scan, stand_and_scan
-from sim.trust import distrust, neighbour_problems, pair_offsets, trusted, vouched_by_neighbours
+from sim.trust import distrust, trusted, vouched_by_neighbours
 from sim.world import World
 
 
@@ -243,17 +242,9 @@ class Mission:
     def _next_target(self, mcfg: MissionConfig) -> int | str | None:
         """Tread index to climb to next, ``"landing"`` for the top, or None to rescan first.
 
-        :func:`sim.mission_policy.next_target` from the surface under the feet: up to
-        ``treads_per_scan`` treads, but an untrusted tread (:func:`distrust`) ``k`` is
-        looked at again from two treads below it, the nearest stance from which the lidar
-        sees it: a leg ends at ``k - 2``; from ``k - 2`` or ``k - 1`` the robot rescans,
-        at most ``untrusted_rescans`` times per stance; then it climbs to ``k - 1`` if it
-        is not there yet, and from ``k - 1`` the mission stops with the reason
-        (:attr:`_stop_reason`) instead of stepping onto ``k``. The exception: a next
-        tread (``k`` one above the feet) that is vouched for by its neighbours
-        (:func:`vouched_by_neighbours`: only a low confidence or a partial, narrower
-        outline, and it fits both neighbours) is climbed without rescans. Ground-truth
-        runs go straight for the landing.
+        :func:`sim.mission_policy.next_target` (rescans of untrusted treads, the stop,
+        the vouched-for exception) from the surface under the feet; ground-truth runs go
+        straight for the landing.
         """
         self._untrusted = None
         if self.config.perception.sensor == "ground_truth":
@@ -356,7 +347,6 @@ def default_progress(msg: str) -> None:
 
 
 __all__ = [
-    "SURFACE_TOL",
     "Mission",
     "MissionConfig",
     "MissionReport",
@@ -364,8 +354,6 @@ __all__ = [
     "run_mission_dict",
     "surface_under_feet",
     "distrust",
-    "neighbour_problems",
-    "pair_offsets",
     "trusted",
     "vouched_by_neighbours",
 ]

@@ -47,8 +47,9 @@ class MissionConfig:
     height error: 1.8 cm at the default 0.12 m rise)..."""
     position_tolerance: float = 0.08
     """...or whose centre, seen from a neighbouring tread one rise away, is farther than
-    this [m] from where the median going puts it, along the mean ascent of the pair or
-    across it (a displaced or merged outline; fault-free fused models stay within 3 cm,
+    this [m] from where the median going puts it along the mean ascent of the pair (across
+    it: this plus half the pair's width difference, :func:`perception.tread_pairs.centre_fits`)
+    (a displaced or merged outline; fault-free fused models stay within 3 cm,
     the displaced treads of docs/robustness.md were 10-29 cm off)..."""
     max_overlap: float = 0.35
     """...or whose outline overlaps a neighbour's by more than this fraction of the

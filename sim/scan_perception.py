@@ -102,7 +102,7 @@ def perceive_scan(
             cloud,
             sensor=name,
             method=method,
-            stairs=perception.stairs_for(name),
+            stairs=perception.stairs,  # perceive() resolves it for the sensor
             segmenter_config=perception.segmenter_config(name),
             T_world_soles=soles,
             reference=model,

@@ -4,8 +4,9 @@ The mission (:mod:`sim.mission`) climbs only onto trusted treads. A tread is dis
 (:func:`distrust` names why) for its fused confidence (:mod:`perception.fusion`), for a
 width or depth off the other treads' medians (a partial or merged outline), or for its
 position: a rise off the median rise (a missed or false step, a height error), a centre
-not one median going from its neighbours' along or across their mean ascent (a displaced
-outline: with lidar outliers or a large pose error single scans put treads 10-30 cm off,
+not one median going from its neighbours' (along their mean ascent; across it, within
+the tolerance plus half the width difference: :func:`perception.tread_pairs.centre_fits`;
+a displaced outline: with lidar outliers or a large pose error single scans put treads 10-30 cm off,
 docs/robustness.md), or an outline overlapping a neighbour's. The thresholds are fields
 of :class:`sim.mission_config.MissionConfig` (``min_tread_confidence`` 0.7,
 ``width_tolerance`` 0.05 m, ``depth_tolerance`` 0.15, ``rise_tolerance`` 0.15,
@@ -36,7 +37,7 @@ if TYPE_CHECKING:
 
 def _pair_problem(
     a: Tread, b: Tread, going: float | None, config: MissionConfig, names: tuple[str, str]
-) -> tuple[str, str]:
+) -> tuple[str | None, str]:
     """Why the consecutive surfaces ``a`` (below) and ``b`` do not fit together.
 
     ``b``'s centre must fit ``a``'s by :func:`perception.tread_pairs.centre_fits` with
@@ -49,7 +50,7 @@ def _pair_problem(
         ``(offset, overlap)``: why ``b``'s centre is not one going from ``a``'s, and why
         their outlines overlap; '' for a check that passes (or is disabled). ``offset``
         is None when the centre check is not made (a landing in the pair, or no going):
-        an unchecked pair vouches for nothing.
+        such a pair clears no tread in :func:`distrust`.
     """
     offset, overlap = None, ""
     if going is not None and config.position_tolerance > 0 and not (a.is_landing or b.is_landing):
@@ -121,12 +122,13 @@ def distrust(model: StairModel, k: int, config: MissionConfig) -> str:
     off by more than ``rise_tolerance`` times the median rise (building codes allow
     ~1 cm of variation between rises, fault-free fused heights are within ~0.5 cm); and
     (:func:`neighbour_problems`), against each neighbouring surface one rise away, the
-    centre off the median going by more than ``position_tolerance`` [m] along or across
-    the pair's ascent, or the outlines overlapping by more than ``max_overlap``. The
-    centre check is symmetric, so its blame goes to a tread only when it fails with
-    *every* neighbour it has (a good tread next to a displaced one still fits its other
-    neighbour); an overlap distrusts both treads (either outline may be the wrong one).
-    A tolerance of 0 disables its check. The landing is always trusted.
+    centre off the median going by more than ``position_tolerance`` [m] along the pair's
+    ascent (across it: the tolerance plus half the width difference), or the outlines
+    overlapping by more than ``max_overlap``. The centre check is symmetric, so its blame
+    goes to a tread only when it fails with *every* neighbour it has (a good tread next
+    to a displaced one still fits its other neighbour); an overlap distrusts both treads
+    (either outline may be the wrong one). A tolerance of 0 disables its check. The
+    landing is always trusted.
     """
     if k >= len(model.treads):
         return ""
