@@ -3,7 +3,7 @@
 numba compiles each numpy sorting routine it meets (``np.argsort`` for each ``kind``,
 ``np.unique``) as generic code once per kernel that calls it, which costs seconds on the
 first call of a fresh checkout; the scan-line kernels
-(:mod:`perception.planes.scanline_refine`, :mod:`perception.planes.scanline_planes`) sort
+(:mod:`perception.planes.scanline_refine`, :mod:`perception.planes.scanline_regions`) sort
 with this one function instead, compiled once for float64 keys.
 
 :func:`argsort` is a bottom-up merge sort of indices: stable, so it gives the order of

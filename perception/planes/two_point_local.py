@@ -17,8 +17,6 @@ than ``min_support`` points.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
@@ -90,15 +88,3 @@ def local_orientation(points: np.ndarray, config: TwoPointConfig, query=None):
     found = pos >= 0
     pos = np.maximum(pos, 0)
     return normals[pos], planar[pos] & found
-
-
-def allowed(normals: np.ndarray, planar: np.ndarray, n: np.ndarray, config: TwoPointConfig):
-    """Mask of the points that may join a plane with unit normal(s) ``n``.
-
-    Args:
-        normals: (N, 3) local normals; planar: (N,) veto flags (:func:`local_orientation`).
-        n: (3,) one normal for all, or (N, 3) one per point.
-    """
-    cos_max = math.cos(math.radians(config.local_normal_deg))
-    dots = normals @ n if n.ndim == 1 else np.einsum("ij,ij->i", normals, n)
-    return ~planar | (np.abs(dots) >= cos_max)

@@ -50,7 +50,7 @@ def grid_component_labels(keys: np.ndarray, row: int, order: np.ndarray) -> np.n
         keys: (N,) flat cell key per point, ``key = (group * rows + i) * row + j`` with a
             one-cell margin so that neighbour keys never wrap.
         row: Cells per grid row (``dims[1]``).
-        order: (N,) an argsort of ``keys`` (numpy's sort is faster than numba's).
+        order: (N,) a stable argsort of ``keys`` (:func:`radix_argsort`).
 
     Returns:
         (N,) component index per point; components are numbered in the order of their
@@ -320,7 +320,7 @@ def cluster_fits(
 ):
     """Clusters of the sliced points, their robust plane fits and the accepted segments.
 
-    The loop form of ``two_point_slicing.slice_direction`` after slicing: 8-connected grid
+    The loop form of ``two_point_slicing.direction_segments`` after slicing: 8-connected grid
     components per slice, strips dropped by their in-slice covariance,
     the robust fit from the height mode (``hist_bin``) and two trimmed total-least-squares
     refits, and the rejection tests (size, eigenvalue ratio, normal deviation, spread).
@@ -488,7 +488,7 @@ def slice_pass(
     cos_dev,
     max_var,
 ):
-    """One slicing pass along ``n`` over the points ``cand`` (``slice_direction``).
+    """One slicing pass along ``n`` over the points ``cand`` (``direction_segments``).
 
     The local-orientation veto (``|local normal . n| >= cos_local`` or not planar),
     heights along ``n``, :func:`slice_labels`, in-plane coordinates in ``basis`` (3, 2),

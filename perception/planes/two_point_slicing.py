@@ -221,25 +221,6 @@ def _segments(arrays: tuple) -> list[Segment]:
     ]
 
 
-def slice_direction(
-    points: np.ndarray, cand: np.ndarray, n: np.ndarray, local, config: TwoPointConfig
-) -> list[Segment]:
-    """Segments among points ``cand`` from slicing and clustering along direction ``n``.
-
-    Args:
-        points: (N, 3) centred points [m].
-        cand: Indices of the points to slice.
-        n: Unit slicing direction.
-        local: (normals, planar) of :func:`~perception.planes.two_point_local.local_orientation`;
-            points whose planar neighbourhood is at an angle to ``n`` are not sliced.
-        config: Slicing, clustering and rejection thresholds.
-
-    Returns:
-        The accepted segments, indices into ``points``.
-    """
-    return _segments(_slice_pass(points, cand, n, local, config))
-
-
 def _mean_normal(arrays: tuple, n: np.ndarray) -> np.ndarray:
     """Point-weighted sum of the segments' normals, each turned towards ``n``.
 
