@@ -1,4 +1,4 @@
-"""Simulated nodding 2D lidar (Hokuyo URG-04LX on the G1's head): ray casting, noise, sweeps.
+"""Simulated nodding 2D lidar (Hokuyo URG-04LX on the G1's head): ray casting and sweeps.
 
 A 2D laser scanner on a pitching mount sweeps its scan plane from near the horizon down
 towards the feet, as on the laser-equipped Nao of Oßwald, Gutmann, Hornung and Bennewitz

@@ -52,7 +52,7 @@ which needs 100 eigenvectors of a graph with one node per pixel (77 000 nodes fo
   (3) * sigma, unlabelled neighbours join when within that bound and their own normal is
   within ``normal_agree_deg`` (60 deg), and border pixels move to the neighbouring plane
   that fits them best (superpixels straddling a crease). Final planes are fitted along the
-  rays (:func:`perception.planes.line_region_growing.fit_plane_along_rays`).
+  rays (:func:`perception.planes.line_region_geometry.fit_plane_along_rays`).
 
 Eigenvectors come from ``scipy.sparse.linalg.eigsh`` (shift-invert) with a starting vector
 drawn from a ``numpy.random.Generator`` seeded by ``NCutsConfig.seed`` (dense ``eigh`` for
@@ -71,7 +71,7 @@ from scipy.ndimage import binary_erosion
 from models.errors import ConfigError, PointCloudError
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation, make_plane
-from perception.planes.line_region_growing import (
+from perception.planes.line_region_geometry import (
     estimate_noise,
     ray_plane,
     ray_residuals,
