@@ -10,9 +10,15 @@ in the plane x = 0 and the robot starts on the floor at negative x, facing +x.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+
+def wrap_angle(angle: float) -> float:
+    """Angle wrapped to [-pi, pi) [rad]."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def yaw_to_rotation(yaw: float) -> np.ndarray:

@@ -42,7 +42,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from models.geometry import StairModel, Tread
+from models.geometry import StairModel, Tread, wrap_angle
 from perception.planes.base import Plane
 
 TABLE_I: dict[str, dict[str, tuple[float, float] | float]] = {
@@ -101,10 +101,6 @@ def _stats(values: list[float]) -> list[float]:
         return [math.nan, math.nan]
     a = np.asarray(values, float)
     return [float(a.mean()), float(a.std())]
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def _xy_distance_to_polygon(p: np.ndarray, poly: np.ndarray) -> float:
@@ -289,7 +285,7 @@ def stair_errors(
         depth.append(100.0 * abs(e.depth - t.depth))
         n_e = _outline_normal(e)
         parallel.append(_angle_deg(n_e, _outline_normal(t)))
-        parallel.append(abs(math.degrees(_wrap(e.yaw - t.yaw))))
+        parallel.append(abs(math.degrees(wrap_angle(e.yaw - t.yaw))))
         perpendicular.append(abs(90.0 - _angle_deg(n_e, _front_normal(e))))
     out = {
         "height_cm": _stats(height),

@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 
 from models.errors import ConfigError, PlanningError
-from models.geometry import StairModel, Tread, make_transform, yaw_to_rotation
+from models.geometry import StairModel, Tread, make_transform, wrap_angle, yaw_to_rotation
 from models.robot import SOLE_SIZE
 
 Side = Literal["left", "right"]
@@ -119,10 +119,6 @@ def sole_corners(T_world_sole: np.ndarray, length: float, width: float) -> np.nd
     hx, hy = length / 2, width / 2
     local = np.array([[hx, hy, 0.0], [hx, -hy, 0.0], [-hx, -hy, 0.0], [-hx, hy, 0.0]])
     return local @ T_world_sole[:3, :3].T + T_world_sole[:3, 3]
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 FACING_COS = 0.7
@@ -256,7 +252,7 @@ def _approach(start: dict[str, np.ndarray], first: Tread, cfg: FootstepConfig) -
         start["left"][1, 0] + start["right"][1, 0], start["left"][0, 0] + start["right"][0, 0]
     )
     dist = float(np.linalg.norm(goal - mid))
-    dyaw = _wrap(first.yaw - yaw0)
+    dyaw = wrap_angle(first.yaw - yaw0)
     n = max(
         math.ceil(dist / cfg.approach_step - 1e-9),
         math.ceil(abs(math.degrees(dyaw)) / cfg.approach_turn_deg - 1e-9),
@@ -331,7 +327,7 @@ def plan_footsteps(
     prev_yaw = surfaces[on].yaw if on >= 0 else surfaces[0].yaw
     for i in range(on + 1, last + 1):
         t = surfaces[i]
-        turn = math.degrees(abs(_wrap(t.yaw - prev_yaw)))
+        turn = math.degrees(abs(wrap_angle(t.yaw - prev_yaw)))
         if turn > cfg.max_turn_deg:
             raise PlanningError(
                 f"tread {t.index}: turns {turn:.1f} deg from the previous one "
