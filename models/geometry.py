@@ -21,6 +21,30 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
+def polygon_signed_area(poly: np.ndarray) -> float:
+    """Signed area of an xy polygon (K, >= 2) [m^2] (shoelace formula).
+
+    Positive when the vertices run counter-clockwise seen from above (z up), negative when
+    clockwise, 0 for a degenerate outline; only the first two columns are read.
+    """
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    """Area of an xy polygon (K, >= 2) [m^2] (:func:`polygon_signed_area` without sign)."""
+    return abs(polygon_signed_area(poly))
+
+
+def counter_clockwise(poly: np.ndarray) -> np.ndarray:
+    """``poly`` (K, >= 2) with its vertices counter-clockwise seen from above.
+
+    Reversed when :func:`polygon_signed_area` is negative, else returned as given (a
+    degenerate outline of zero area too), as :attr:`Tread.polygon` requires.
+    """
+    return poly[::-1] if polygon_signed_area(poly) < 0 else poly
+
+
 def yaw_to_rotation(yaw: float) -> np.ndarray:
     """Rotation matrix about +z by ``yaw`` [rad]."""
     c, s = np.cos(yaw), np.sin(yaw)

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from models.errors import ConfigError
-from models.geometry import StairModel, Tread
+from models.geometry import StairModel, Tread, counter_clockwise
 
 MIN_INNER_RADIUS = 0.10  # Smallest allowed distance of a winder's inner edge from the newel [m].
 MAX_TOTAL_TURN_DEG = 300.0  # Beyond this the flight would pass over itself [deg].
@@ -159,7 +159,7 @@ def _tread_outlines(spec: StairSpec) -> list[tuple[np.ndarray, float, np.ndarray
             corners = corners[::-1]
         centre = c + R * 0.5 * (u0 + u1)
         yaw = s * (p0 + p1) / 2
-        out.append((_ccw(corners), yaw, centre))
+        out.append((counter_clockwise(corners), yaw, centre))
     phi = spec.num_winders * dtheta
     start = c + R * _radial(spec, phi)
     out.append(_rect(start, s * phi, spec.landing_depth, w))
@@ -179,12 +179,6 @@ def _rect(p_start: np.ndarray, yaw: float, depth: float, width: float):
         ]
     )
     return corners, yaw, p_start + fwd * depth / 2
-
-
-def _ccw(poly: np.ndarray) -> np.ndarray:
-    x, y = poly[:, 0], poly[:, 1]
-    area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
-    return poly if area > 0 else poly[::-1]
 
 
 def ground_truth(spec: StairSpec) -> StairModel:

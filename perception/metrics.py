@@ -42,7 +42,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from models.geometry import StairModel, Tread, wrap_angle
+from models.geometry import StairModel, Tread, polygon_signed_area, wrap_angle
 from perception.planes.base import Plane
 
 TABLE_I: dict[str, dict[str, tuple[float, float] | float]] = {
@@ -86,7 +86,7 @@ def width_observable(tread: Tread, points: np.ndarray) -> bool:
     e = np.roll(poly, -1, axis=0) - poly
     rel = near[:, None, :2] - poly[None]
     cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
-    area = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    area = polygon_signed_area(poly)
     inside = np.all(np.sign(area) * cross >= 0, axis=1)
     if not inside.any():
         return False
@@ -110,7 +110,7 @@ def _xy_distance_to_polygon(p: np.ndarray, poly: np.ndarray) -> float:
     e = np.roll(poly, -1, axis=0) - poly
     rel = q - poly
     cross = e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0]
-    area = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    area = polygon_signed_area(poly)
     if np.all(np.sign(area) * cross >= 0):
         return 0.0
     t = np.clip(np.sum(rel * e, axis=1) / np.maximum(np.sum(e * e, axis=1), 1e-18), 0, 1)
@@ -166,7 +166,7 @@ def _front_normal(t: Tread) -> np.ndarray:
     """Horizontal outward unit normal of the outline edge facing against the ascent."""
     poly = np.asarray(t.polygon, float)[:, :2]
     e = np.roll(poly, -1, axis=0) - poly
-    if np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]) < 0:
+    if polygon_signed_area(poly) < 0:
         e = -e
     length = np.maximum(np.linalg.norm(e, axis=1), 1e-12)
     n = np.stack([e[:, 1], -e[:, 0]], axis=1) / length[:, None]

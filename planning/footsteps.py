@@ -28,7 +28,14 @@ from typing import Literal
 import numpy as np
 
 from models.errors import ConfigError, PlanningError
-from models.geometry import StairModel, Tread, make_transform, wrap_angle, yaw_to_rotation
+from models.geometry import (
+    StairModel,
+    Tread,
+    counter_clockwise,
+    make_transform,
+    wrap_angle,
+    yaw_to_rotation,
+)
 from models.robot import SOLE_SIZE
 
 Side = Literal["left", "right"]
@@ -137,10 +144,7 @@ def tread_edges(tread: Tread) -> tuple[np.ndarray, np.ndarray]:
         ``(poly, normals)``: vertices (K, 2) [m] and, for edge ``i`` from vertex ``i`` to
         ``i + 1``, its inward unit normal (K, 2), to the left of the edge.
     """
-    poly = np.asarray(tread.polygon, float)[:, :2]
-    x, y = poly[:, 0], poly[:, 1]
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
-        poly = poly[::-1]
+    poly = counter_clockwise(np.asarray(tread.polygon, float)[:, :2])
     edges = np.roll(poly, -1, axis=0) - poly
     length = np.maximum(np.linalg.norm(edges, axis=1), 1e-12)  # a repeated vertex: no NaN
     normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / length[:, None]
