@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import tempfile
 from pathlib import Path
 
 from models.errors import ConfigError
+from models.json_safe import json_safe
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,18 +54,7 @@ def write_atomic(path: Path, data: bytes | str) -> None:
         raise
 
 
-def json_safe(obj):
-    """``obj`` with every NaN / inf float replaced by None (strict JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
-
-
 def write_json(path: Path, obj) -> None:
-    """Atomic, pretty, strict JSON (NaN / inf become null: :func:`json_safe`)."""
+    """Atomic, pretty, strict JSON (NaN / inf become null: :func:`models.json_safe.json_safe`)."""
     text = json.dumps(json_safe(obj), indent=2, sort_keys=False, allow_nan=False)
     write_atomic(path, text + "\n")

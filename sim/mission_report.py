@@ -3,15 +3,15 @@
 :class:`MissionReport` is filled by :class:`sim.mission.Mission` as it runs; its
 ``stair_errors`` are the final fused model against the ground truth, the rows of Table I
 of Oßwald et al. 2011 (:func:`perception.metrics.stair_errors`), with non-finite values
-written as JSON ``null``.
+written as JSON ``null`` (:func:`models.json_safe.json_safe`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from models.geometry import StairModel
+from models.json_safe import json_safe
 from perception.metrics import stair_errors
 
 
@@ -44,22 +44,7 @@ class MissionReport:
     def score(self, model: StairModel, truth: StairModel) -> None:
         """Record ``model`` as the final model and its errors against ``truth``."""
         self.final_model = model.to_dict()
-        self.stair_errors = _clean_errors(stair_errors(model, truth))
-
-
-def _json_float(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def _clean_errors(err: dict) -> dict:
-    """``err`` with list values as JSON-able floats (NaN, inf -> None)."""
-    out = {}
-    for k, v in err.items():
-        if isinstance(v, list):
-            out[k] = [_json_float(float(x)) for x in v]
-        else:
-            out[k] = v
-    return out
+        self.stair_errors = json_safe(stair_errors(model, truth))
 
 
 __all__ = ["MissionReport"]
