@@ -27,7 +27,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from models.errors import ConfigError, StairclimbError
+from models.errors import StairclimbError
+from models.validate import check_range
 
 URDF_RELPATH = "g1_description/urdf/g1_29dof_rev_1_0.urdf"
 SOLE_OFFSET = (0.035, 0.0, -0.035)  # Sole centre in *_ankle_roll_link [m].
@@ -136,8 +137,7 @@ class RobotConfig:
             "lidar_kv": (self.lidar_kv, 0.0, 100.0),
         }
         for name, (v, lo, hi) in checks.items():
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"robot.{name}", v, f"must be in [{lo}, {hi}]")
+            check_range(f"robot.{name}", v, lo, hi)
 
 
 def _camera_xyaxes(pitch_down_deg: float) -> list[float]:

@@ -23,19 +23,11 @@ import numpy as np
 
 from models.errors import ConfigError
 from models.geometry import StairModel, Tread, counter_clockwise
+from models.validate import check_range
 
 MIN_INNER_RADIUS = 0.10  # Smallest allowed distance of a winder's inner edge from the newel [m].
 MAX_TOTAL_TURN_DEG = 300.0  # Beyond this the flight would pass over itself [deg].
 FOOT_LENGTH = 0.20  # Sole length of the G1 model; a tread must be at least this deep [m].
-
-
-def _check(name: str, value: float, lo: float, hi: float, *, lo_open=False, hi_open=False):
-    ok_lo = value > lo if lo_open else value >= lo
-    ok_hi = value < hi if hi_open else value <= hi
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and ok_lo and ok_hi):
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
-        raise ConfigError(f"stairs.{name}", value, f"must be in {lb}{lo}, {hi}{rb}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,17 +60,17 @@ class StairSpec:
     def __post_init__(self):
         if isinstance(self.num_steps, bool) or not isinstance(self.num_steps, int):
             raise ConfigError("stairs.num_steps", self.num_steps, "an integer in [2, 30]")
-        _check("num_steps", self.num_steps, 2, 30)
-        _check("rise", self.rise, 0.0, 0.25, lo_open=True)
-        _check("going", self.going, FOOT_LENGTH, 0.6)
-        _check("width", self.width, 0.5, 2.0)
+        check_range("stairs.num_steps", self.num_steps, 2, 30)
+        check_range("stairs.rise", self.rise, 0.0, 0.25, lo_open=True)
+        check_range("stairs.going", self.going, FOOT_LENGTH, 0.6)
+        check_range("stairs.width", self.width, 0.5, 2.0)
         if isinstance(self.straight_steps, bool) or not isinstance(self.straight_steps, int):
             raise ConfigError("stairs.straight_steps", self.straight_steps, "an integer >= 0")
-        _check("straight_steps", self.straight_steps, 0, self.num_steps - 1)
-        _check("turn_per_step_deg", self.turn_per_step_deg, 0.0, 45.0, hi_open=True)
+        check_range("stairs.straight_steps", self.straight_steps, 0, self.num_steps - 1)
+        check_range("stairs.turn_per_step_deg", self.turn_per_step_deg, 0.0, 45.0, hi_open=True)
         if self.turn not in ("left", "right"):
             raise ConfigError("stairs.turn", self.turn, "'left' or 'right'")
-        _check("landing_depth", self.landing_depth, 0.5, 3.0)
+        check_range("stairs.landing_depth", self.landing_depth, 0.5, 3.0)
         if self.num_winders > 0:
             r_in = self.walking_radius - self.width / 2
             if r_in < MIN_INNER_RADIUS:

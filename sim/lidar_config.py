@@ -17,14 +17,7 @@ import numpy as np
 
 from models.errors import ConfigError
 from models.robot import LIDAR_PITCH_RANGE
-
-
-def _check(name: str, value, lo: float, hi: float, *, lo_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok:
-        lb = "(" if lo_open else "["
-        raise ConfigError(name, value, f"must be a number in {lb}{lo}, {hi}]")
+from models.validate import check_range
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,17 +51,17 @@ class LidarNoiseConfig:
 
     def __post_init__(self):
         p = "lidar.noise."
-        _check(p + "range_sigma_near", self.range_sigma_near, 0.0, 0.5)
-        _check(p + "range_sigma_rel", self.range_sigma_rel, 0.0, 0.5)
-        _check(p + "quantum", self.quantum, 0.0, 0.1)
-        _check(p + "max_incidence_deg", self.max_incidence_deg, 0.0, 90.0, lo_open=True)
-        _check(p + "dropout_prob", self.dropout_prob, 0.0, 1.0)
-        _check(p + "outlier_prob", self.outlier_prob, 0.0, 1.0)
-        _check(p + "mixed_pixel_prob", self.mixed_pixel_prob, 0.0, 1.0)
-        _check(p + "mixed_pixel_jump", self.mixed_pixel_jump, 0.0, 10.0, lo_open=True)
-        _check(p + "encoder_sigma_deg", self.encoder_sigma_deg, 0.0, 5.0)
-        _check(p + "head_rot_sigma_deg", self.head_rot_sigma_deg, 0.0, 10.0)
-        _check(p + "head_trans_sigma", self.head_trans_sigma, 0.0, 0.5)
+        check_range(p + "range_sigma_near", self.range_sigma_near, 0.0, 0.5)
+        check_range(p + "range_sigma_rel", self.range_sigma_rel, 0.0, 0.5)
+        check_range(p + "quantum", self.quantum, 0.0, 0.1)
+        check_range(p + "max_incidence_deg", self.max_incidence_deg, 0.0, 90.0, lo_open=True)
+        check_range(p + "dropout_prob", self.dropout_prob, 0.0, 1.0)
+        check_range(p + "outlier_prob", self.outlier_prob, 0.0, 1.0)
+        check_range(p + "mixed_pixel_prob", self.mixed_pixel_prob, 0.0, 1.0)
+        check_range(p + "mixed_pixel_jump", self.mixed_pixel_jump, 0.0, 10.0, lo_open=True)
+        check_range(p + "encoder_sigma_deg", self.encoder_sigma_deg, 0.0, 5.0)
+        check_range(p + "head_rot_sigma_deg", self.head_rot_sigma_deg, 0.0, 10.0)
+        check_range(p + "head_trans_sigma", self.head_trans_sigma, 0.0, 0.5)
 
     def scaled(self, factor: float) -> LidarNoiseConfig:
         """This model with every error multiplied by ``factor`` >= 0 (0 gives :meth:`off`).
@@ -77,7 +70,7 @@ class LidarNoiseConfig:
         the grazing limit moves towards 90 deg (``90 - factor * (90 - max_incidence)``,
         at least 1 deg); the quantum is kept unless ``factor`` is 0.
         """
-        _check("lidar.noise.scale", factor, 0.0, 100.0)
+        check_range("lidar.noise.scale", factor, 0.0, 100.0)
         k = float(factor)
         return LidarNoiseConfig(
             range_sigma_near=self.range_sigma_near * k,
@@ -143,23 +136,25 @@ class LidarConfig:
 
     def __post_init__(self):
         lo, hi = LIDAR_PITCH_RANGE
-        _check("lidar.fov_deg", self.fov_deg, 0.0, 360.0, lo_open=True)
-        _check("lidar.angular_step_deg", self.angular_step_deg, 0.0, self.fov_deg, lo_open=True)
-        _check("lidar.scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0, lo_open=True)
-        _check("lidar.min_range", self.min_range, 0.0, 100.0)
-        _check("lidar.max_range", self.max_range, self.min_range, 100.0, lo_open=True)
-        _check("lidar.pitch_start", self.pitch_start, lo, hi)
-        _check("lidar.pitch_end", self.pitch_end, self.pitch_start, hi, lo_open=True)
-        _check("lidar.nod_speed", self.nod_speed, 0.0, 10.0, lo_open=True)
-        _check("lidar.min_pitch_step_deg", self.min_pitch_step_deg, 0.0, 10.0)
-        _check("lidar.control_dt", self.control_dt, 0.0, self.line_period, lo_open=True)
+        check_range("lidar.fov_deg", self.fov_deg, 0.0, 360.0, lo_open=True)
+        check_range(
+            "lidar.angular_step_deg", self.angular_step_deg, 0.0, self.fov_deg, lo_open=True
+        )
+        check_range("lidar.scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0, lo_open=True)
+        check_range("lidar.min_range", self.min_range, 0.0, 100.0)
+        check_range("lidar.max_range", self.max_range, self.min_range, 100.0, lo_open=True)
+        check_range("lidar.pitch_start", self.pitch_start, lo, hi)
+        check_range("lidar.pitch_end", self.pitch_end, self.pitch_start, hi, lo_open=True)
+        check_range("lidar.nod_speed", self.nod_speed, 0.0, 10.0, lo_open=True)
+        check_range("lidar.min_pitch_step_deg", self.min_pitch_step_deg, 0.0, 10.0)
+        check_range("lidar.control_dt", self.control_dt, 0.0, self.line_period, lo_open=True)
         ratio = self.line_period / self.control_dt
         if abs(ratio - round(ratio)) > 1e-6:
             raise ConfigError(
                 "lidar.control_dt", self.control_dt, f"must divide the line period {ratio=}"
             )
-        _check("lidar.settle_time", self.settle_time, 0.0, 60.0)
-        _check("lidar.settle_tol_deg", self.settle_tol_deg, 0.0, 10.0, lo_open=True)
+        check_range("lidar.settle_time", self.settle_time, 0.0, 60.0)
+        check_range("lidar.settle_tol_deg", self.settle_tol_deg, 0.0, 10.0, lo_open=True)
         if not isinstance(self.noise, LidarNoiseConfig):
             raise ConfigError("lidar.noise", self.noise, "a LidarNoiseConfig")
 

@@ -134,7 +134,7 @@ def test_console_script_prints_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
-        "stairclimb climb: error: stairs.rise=-1.0 is invalid: must be in (0.0, 0.25]"
+        "stairclimb climb: error: stairs.rise=-1.0 is invalid: must be a number in (0.0, 0.25]"
     ]
     assert not out.exists()
 

@@ -1,0 +1,57 @@
+"""The range check of the frozen configs' ``__post_init__``: one rule, one wording.
+
+Every config field that must be a finite number inside an interval is checked by
+:func:`check_range`, which raises :class:`~models.errors.ConfigError` naming the dotted
+field, the rejected value and the interval, e.g. ``stairs.rise=-1.0 is invalid: must be a
+number in (0.0, 0.25]``. Booleans are not numbers here (``True`` is an ``int`` to Python,
+never a length or a gain to a config).
+"""
+
+from __future__ import annotations
+
+import math
+
+from models.errors import ConfigError
+
+
+def is_number(value: object) -> bool:
+    """True for a finite ``int`` or ``float`` (``numpy.float64`` too), False for a bool."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_range(
+    field: str,
+    value: object,
+    lo: float,
+    hi: float,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    unit: str = "",
+) -> None:
+    """Raise unless ``value`` is a finite number in the interval from ``lo`` to ``hi``.
+
+    Args:
+        field: Dotted name of the field (``"lidar.fov_deg"``), as the error names it.
+        value: The value to check.
+        lo: Lower bound, included unless ``lo_open``.
+        hi: Upper bound, included unless ``hi_open``.
+        lo_open: Exclude ``lo`` (the interval reads ``(lo, ...``).
+        hi_open: Exclude ``hi`` (``..., hi)``).
+        unit: Appended to the interval in the message (``"m"``: ``[0.5, 2.0] m``).
+
+    Raises:
+        ConfigError: ``ConfigError(field, value, "must be a number in [lo, hi]")`` with
+            the interval's brackets as given.
+    """
+    ok = is_number(value)
+    ok = ok and (value > lo if lo_open else value >= lo)
+    ok = ok and (value < hi if hi_open else value <= hi)
+    if not ok:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        suffix = f" {unit}" if unit else ""
+        raise ConfigError(field, value, f"must be a number in {lb}{lo}, {hi}{rb}{suffix}")
+
+
+__all__ = ["check_range", "is_number"]

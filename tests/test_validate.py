@@ -1,0 +1,101 @@
+"""One range check for every config (:func:`models.validate.check_range`), one wording."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.errors import ConfigError
+from models.robot import RobotConfig
+from models.staircase import StairSpec
+from models.validate import check_range, is_number
+from sim.lidar_config import LidarConfig, LidarNoiseConfig
+
+
+@pytest.mark.parametrize(
+    ("value", "kwargs", "ok"),
+    [
+        (0.0, {}, True),
+        (1.0, {}, True),
+        (0.0, {"lo_open": True}, False),
+        (1.0, {"hi_open": True}, False),
+        (0.5, {"lo_open": True, "hi_open": True}, True),
+        (-1e-12, {}, False),
+        (1 + 1e-12, {}, False),
+        (1, {}, True),
+        (np.float64(0.25), {}, True),
+        (math.nan, {}, False),
+        (math.inf, {}, False),
+        (True, {}, False),  # a bool is no number, though Python calls it an int
+        ("0.5", {}, False),  # a string is rejected with ConfigError, not a TypeError
+        (None, {}, False),
+    ],
+)
+def test_check_range(value, kwargs, ok):
+    if ok:
+        check_range("x.y", value, 0.0, 1.0, **kwargs)
+        return
+    with pytest.raises(ConfigError) as info:
+        check_range("x.y", value, 0.0, 1.0, **kwargs)
+    assert info.value.field == "x.y" and info.value.value is value
+    lb = "(" if kwargs.get("lo_open") else "["
+    rb = ")" if kwargs.get("hi_open") else "]"
+    assert info.value.allowed == f"must be a number in {lb}0.0, 1.0{rb}"
+    assert isinstance(info.value, ValueError)
+
+
+def test_unit_is_appended():
+    with pytest.raises(ConfigError, match=r"^stairs\.width=3\.0 is invalid: .* \[0\.5, 2\.0\] m$"):
+        check_range("stairs.width", 3.0, 0.5, 2.0, unit="m")
+
+
+def test_is_number():
+    assert is_number(3) and is_number(-0.5) and is_number(np.float64(2.0))
+    assert not (is_number(False) or is_number(math.nan) or is_number("1") or is_number(None))
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (
+            lambda: StairSpec(rise=0.0),
+            "stairs.rise=0.0 is invalid: must be a number in (0.0, 0.25]",
+        ),
+        (
+            lambda: StairSpec(turn_per_step_deg=45.0),
+            "stairs.turn_per_step_deg=45.0 is invalid: must be a number in [0.0, 45.0)",
+        ),
+        (
+            lambda: LidarConfig(fov_deg=0.0),
+            "lidar.fov_deg=0.0 is invalid: must be a number in (0.0, 360.0]",
+        ),
+        (
+            lambda: LidarNoiseConfig(dropout_prob=1.5),
+            "lidar.noise.dropout_prob=1.5 is invalid: must be a number in [0.0, 1.0]",
+        ),
+        (
+            lambda: RobotConfig(foot_friction=0.0),
+            "robot.foot_friction=0.0 is invalid: must be a number in [0.05, 3.0]",
+        ),
+        (
+            lambda: RobotConfig(armature=math.nan),
+            "robot.armature=nan is invalid: must be a number in [0.0, 1.0]",
+        ),
+    ],
+)
+def test_the_three_configs_share_one_wording(make, message):
+    with pytest.raises(ConfigError) as info:
+        make()
+    assert str(info.value) == message
+
+
+def test_bools_are_rejected_where_they_used_to_pass():
+    # Before the fold StairSpec and RobotConfig took True as 1 (inside [0.5, 2.0] m etc.).
+    with pytest.raises(ConfigError, match=r"stairs\.width=True"):
+        StairSpec(width=True)
+    with pytest.raises(ConfigError, match=r"robot\.torque_limit_scale=True"):
+        RobotConfig(torque_limit_scale=True)
+    with pytest.raises(ConfigError, match=r"stairs\.rise='0\.1'"):
+        StairSpec(rise="0.1")  # a TypeError from the comparison before the fold
