@@ -12,6 +12,11 @@ frame), ``range_image.png``, ``depth_stereo.png``, ``depth_truth.png``, ``left.p
 resolved config), ``planes/<sensor>_<method>.json``, ``stair_model.json`` (from the
 configured sensor and method), ``stair_models/<sensor>_<method>.json`` and
 ``metrics.json`` keyed ``"<sensor>/<method>"``.
+
+Each cloud is perceived by each segmenter on the mission's call path
+(:func:`sim.scan_perception.perceive_scan`, the config's perception settings with the
+method replaced), without the lidar outlier filter, the support-plane registration or the
+fusion: every segmenter is scored on the raw cloud of the one scan.
 """
 
 from __future__ import annotations
@@ -67,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
     from models.errors import ConfigError
     from perception.io import write_pcd, write_ply
     from perception.metrics import stair_errors
-    from perception.pipeline import perceive
     from perception.planes import METHODS
     from perception.range_image import range_image_ranges
     from perception.visibility import visible_surfaces
@@ -141,13 +145,7 @@ def run(args: argparse.Namespace) -> int:
     for sensor, cloud in scan.clouds.items():
         visible = visible_surfaces(cloud, truth)
         for method in methods:
-            res = perceive(  # the config's stairs and outlines; no registration, no outlier filter
-                cloud,
-                sensor=sensor,
-                method=method,
-                stairs=config.perception.stairs,
-                outline_quantile=config.perception.outline_quantile,
-            )
+            res = _perceive_one(config, sensor, cloud, method)
             key = f"{sensor}/{method}"
             planes = res.segmentation.planes if res.segmentation else []
             write_json(
@@ -177,6 +175,30 @@ def run(args: argparse.Namespace) -> int:
     )
     print("\n".join(lines))
     return 0
+
+
+def _perceive_one(config, sensor: str, cloud, method: str):
+    """``cloud`` perceived with ``method`` on the mission's call path, unfused.
+
+    :func:`sim.scan_perception.perceive_scan` with the run's perception settings (stairs,
+    outlines, ``perception.scanline`` for the lidar, the stereo thresholds) and ``method``
+    for ``sensor``; no outlier filter and no registration (no sole poses), so each
+    segmenter is scored on the raw cloud. Returns the cloud's
+    :class:`~perception.pipeline.PerceptionResult` (its model before any fusion).
+    """
+    import dataclasses
+
+    from sim.scan_perception import perceive_scan
+
+    scan = perceive_scan(
+        {sensor: cloud},
+        perception=dataclasses.replace(config.perception, method=method),
+        outliers=None,
+        fusion=config.fusion,
+        T_world_soles=None,
+        previous=None,
+    )
+    return scan.clouds[0].result
 
 
 def _line(key: str, e: dict) -> str:
