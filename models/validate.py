@@ -35,22 +35,27 @@ def check_range(
         field: Dotted name of the field (``"lidar.fov_deg"``), as the error names it.
         value: The value to check.
         lo: Lower bound, included unless ``lo_open``.
-        hi: Upper bound, included unless ``hi_open``.
+        hi: Upper bound, included unless ``hi_open``; ``math.inf`` for none (a finite
+            value is still required; the message then reads ``must be a number > lo``).
         lo_open: Exclude ``lo`` (the interval reads ``(lo, ...``).
         hi_open: Exclude ``hi`` (``..., hi)``).
         unit: Appended to the interval in the message (``"m"``: ``[0.5, 2.0] m``).
 
     Raises:
         ConfigError: ``ConfigError(field, value, "must be a number in [lo, hi]")`` with
-            the interval's brackets as given.
+            the interval's brackets as given (``"must be a number > lo"`` or ``>= lo``
+            without an upper bound).
     """
     ok = is_number(value)
     ok = ok and (value > lo if lo_open else value >= lo)
     ok = ok and (value < hi if hi_open else value <= hi)
     if not ok:
+        suffix = f" {unit}" if unit else ""
+        if hi == math.inf:
+            interval = f"> {lo}" if lo_open else f">= {lo}"
+            raise ConfigError(field, value, f"must be a number {interval}{suffix}")
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
-        suffix = f" {unit}" if unit else ""
         raise ConfigError(field, value, f"must be a number in {lb}{lo}, {hi}{rb}{suffix}")
 
 

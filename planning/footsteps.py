@@ -37,6 +37,7 @@ from models.geometry import (
     yaw_to_rotation,
 )
 from models.robot import SOLE_SIZE
+from models.validate import check_range
 
 Side = Literal["left", "right"]
 
@@ -84,13 +85,9 @@ class FootstepConfig:
             "max_turn_deg",
             "max_shift",
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"footsteps.{name}", v, "must be a finite number > 0")
+            check_range(f"footsteps.{name}", getattr(self, name), 0.0, math.inf, lo_open=True)
         for name in ("nosing_margin", "riser_margin", "side_margin"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 <= v <= 0.2):
-                raise ConfigError(f"footsteps.{name}", v, "must be in [0, 0.2] m")
+            check_range(f"footsteps.{name}", getattr(self, name), 0.0, 0.2, unit="m")
         if self.feet_spacing < self.foot_width:
             raise ConfigError(
                 "footsteps.feet_spacing", self.feet_spacing, f">= foot_width {self.foot_width} m"

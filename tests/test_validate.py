@@ -1,4 +1,4 @@
-"""One range check for every config (:func:`models.validate.check_range`), one wording."""
+"""One range check for the configs (:func:`models.validate.check_range`), one wording."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from models.errors import ConfigError
 from models.robot import RobotConfig
 from models.staircase import StairSpec
 from models.validate import check_range, is_number
+from planning.footsteps import FootstepConfig
 from sim.lidar_config import LidarConfig, LidarNoiseConfig
 
 
@@ -51,6 +52,16 @@ def test_unit_is_appended():
         check_range("stairs.width", 3.0, 0.5, 2.0, unit="m")
 
 
+def test_no_upper_bound():
+    check_range("x.y", 1e300, 0.0, math.inf, lo_open=True)
+    for bad in (0.0, math.inf, math.nan, True):
+        with pytest.raises(ConfigError) as info:
+            check_range("x.y", bad, 0.0, math.inf, lo_open=True)
+        assert info.value.allowed == "must be a number > 0.0"
+    with pytest.raises(ConfigError, match=r"must be a number >= 0\.0 m$"):
+        check_range("x.y", -1.0, 0.0, math.inf, unit="m")
+
+
 def test_is_number():
     assert is_number(3) and is_number(-0.5) and is_number(np.float64(2.0))
     assert not (is_number(False) or is_number(math.nan) or is_number("1") or is_number(None))
@@ -78,6 +89,14 @@ def test_is_number():
         (
             lambda: RobotConfig(foot_friction=0.0),
             "robot.foot_friction=0.0 is invalid: must be a number in [0.05, 3.0]",
+        ),
+        (
+            lambda: FootstepConfig(riser_gap=0.0),
+            "footsteps.riser_gap=0.0 is invalid: must be a number > 0.0",
+        ),
+        (
+            lambda: FootstepConfig(side_margin=0.3),
+            "footsteps.side_margin=0.3 is invalid: must be a number in [0.0, 0.2] m",
         ),
         (
             lambda: RobotConfig(armature=math.nan),
