@@ -12,16 +12,22 @@ from models.errors import ConfigError
 from models.json_safe import json_safe
 
 
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--config FILE.yaml`` and repeatable ``--set KEY=VALUE``."""
-    parser.add_argument("--config", metavar="FILE.yaml", help="YAML config file")
+def add_config_arguments(
+    parser: argparse.ArgumentParser,
+    *,
+    config_help: str = "YAML config file",
+    set_help: str = "override one config field, e.g. --set stairs.rise=0.10 (repeatable)",
+) -> None:
+    """``--config FILE.yaml`` and repeatable ``--set KEY=VALUE`` (into ``args.overrides``).
+
+    Args:
+        parser: The subcommand's parser.
+        config_help: Help text of ``--config``.
+        set_help: Help text of ``--set``.
+    """
+    parser.add_argument("--config", metavar="FILE.yaml", help=config_help)
     parser.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override one config field, e.g. --set stairs.rise=0.10 (repeatable)",
+        "--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[], help=set_help
     )
 
 

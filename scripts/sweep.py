@@ -10,20 +10,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from scripts.common import add_config_arguments
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--config",
-        metavar="FILE.yaml",
-        help="YAML with a 'sweep' section (ranges) and a 'base' run config",
-    )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a sweep range, e.g. --set sweep.rise=[0.08,0.12]",
+    add_config_arguments(
+        parser,
+        config_help="YAML with a 'sweep' section (ranges) and a 'base' run config",
+        set_help="override a sweep range, e.g. --set sweep.rise=[0.08,0.12]",
     )
     parser.add_argument("--n", type=int, default=20, help="number of missions")
     parser.add_argument(
