@@ -28,17 +28,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from models.errors import ConfigError
+from models.validate import check_range
 
 MAX_FORCE = 1e7  # Largest accepted push force [N]; absurd on purpose (instability tests).
 _EPS = 1e-9  # Time comparison slack [s].
-
-
-def _number(name: str, v, lo: float, hi: float, *, lo_open: bool = False) -> None:
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-    ok = ok and (lo < v if lo_open else lo <= v) and v <= hi
-    if not ok:
-        brackets = "(" if lo_open else "["
-        raise ConfigError(f"disturbance.{name}", v, f"a number in {brackets}{lo}, {hi}]")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,15 +57,15 @@ class PushConfig:
     """Push at this simulated time instead [s] (the first control tick at or after it)."""
 
     def __post_init__(self):
-        _number("force_n", self.force_n, 0.0, MAX_FORCE, lo_open=True)
-        _number("duration_s", self.duration_s, 0.0, 5.0, lo_open=True)
-        _number("direction_deg", self.direction_deg, -360.0, 360.0)
-        _number("delay_s", self.delay_s, 0.0, 5.0)
+        check_range("disturbance.force_n", self.force_n, 0.0, MAX_FORCE, lo_open=True)
+        check_range("disturbance.duration_s", self.duration_s, 0.0, 5.0, lo_open=True)
+        check_range("disturbance.direction_deg", self.direction_deg, -360.0, 360.0)
+        check_range("disturbance.delay_s", self.delay_s, 0.0, 5.0)
         n = self.single_support
         if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1000):
             raise ConfigError("disturbance.single_support", n, "an integer in [1, 1000] or null")
         if self.at_time_s is not None:
-            _number("at_time_s", self.at_time_s, 0.0, 3600.0)
+            check_range("disturbance.at_time_s", self.at_time_s, 0.0, 3600.0)
         if (n is None) == (self.at_time_s is None):
             raise ConfigError(
                 "disturbance.at_time_s",
