@@ -9,14 +9,13 @@ front of the first riser (sole centres at x = -start_distance), facing up the st
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import mujoco
 
-from models.errors import ConfigError
 from models.robot import RobotConfig, build_robot, stand_qpos
 from models.staircase import StairSpec, add_staircase
+from models.validate import check_range
 
 TIMESTEP = 0.002  # Physics step [s].
 EXTENT = 6.0  # <statistic extent> [m]
@@ -34,9 +33,7 @@ class SceneConfig:
     """Boxes on the floor beside the stairs (distractors for perception)."""
 
     def __post_init__(self):
-        d = self.start_distance
-        if not (isinstance(d, (int, float)) and math.isfinite(d) and 0.3 <= d <= 3.0):
-            raise ConfigError("scene.start_distance", d, "must be in [0.3, 3.0] m")
+        check_range("scene.start_distance", self.start_distance, 0.3, 3.0, unit="m")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -38,6 +38,7 @@ import numpy as np
 
 from models.errors import ConfigError, PlanningError
 from models.geometry import make_transform, yaw_to_rotation
+from models.validate import check_range
 from planning.footsteps import Footstep
 
 SIDES = ("left", "right")
@@ -97,9 +98,7 @@ class WalkConfig:
             ("foot_width", 0.02, 0.2),
             ("feet_spacing", 0.05, 0.5),
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"walk.{name}", v, f"must be in [{lo}, {hi}]")
+            check_range(f"walk.{name}", getattr(self, name), lo, hi)
         if self.com_rise not in ("mid_single", "single"):
             raise ConfigError("walk.com_rise", self.com_rise, "'mid_single' or 'single'")
         n = self.single_support_timesteps

@@ -20,8 +20,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from models.errors import ConfigError
 from models.geometry import StairModel
+from models.validate import check_range
 from planning.footsteps import FootstepConfig, plan_footsteps
 from planning.walk import WalkConfig, WalkPlan
 from sim.controller import ControllerConfig, WholeBodyController
@@ -48,9 +48,7 @@ class ClimbConfig:
 
     def __post_init__(self):
         for name in ("hold_s", "settle_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 <= v <= 30.0):
-                raise ConfigError(f"climb.{name}", v, "must be in [0, 30] s")
+            check_range(f"climb.{name}", getattr(self, name), 0, 30, unit="s")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -36,6 +36,7 @@ import numpy as np
 
 from models.errors import ConfigError
 from models.robot import LEG_JOINTS, SOLE_SIZE, STAND_JOINTS, make_placo_robot
+from models.validate import check_range
 from planning.walk import WalkTargets
 
 SIDES = ("left", "right")
@@ -111,13 +112,9 @@ class ControllerConfig:
             "liftoff_blend_s",
             "friction",
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"controller.{name}", v, "must be a finite number > 0")
-        if self.rate_hz > 500.0 or self.rate_hz < 50.0:
-            raise ConfigError("controller.rate_hz", self.rate_hz, "must be in [50, 500] Hz")
-        if not (0.1 <= self.cop_scale <= 1.0):
-            raise ConfigError("controller.cop_scale", self.cop_scale, "in [0.1, 1]")
+            check_range(f"controller.{name}", getattr(self, name), 0, math.inf, lo_open=True)
+        check_range("controller.rate_hz", self.rate_hz, 50, 500, unit="Hz")
+        check_range("controller.cop_scale", self.cop_scale, 0.1, 1.0)
         if not (0.0 <= self.weight_moments < 1.0):
             raise ConfigError("controller.weight_moments", self.weight_moments, "in [0, 1)")
 

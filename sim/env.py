@@ -39,6 +39,7 @@ import numpy as np
 
 from models.errors import ConfigError, PerceptionError
 from models.scene import SceneSpec
+from models.validate import check_range
 from perception.fusion import FusionConfig
 from perception.outliers import OutlierConfig
 from planning.footsteps import FootstepConfig, plan_footsteps
@@ -99,9 +100,7 @@ class EnvConfig:
             "w_upright",
             "w_effort",
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ConfigError(f"env.{name}", v, "a finite number >= 0")
+            check_range(f"env.{name}", getattr(self, name), 0, math.inf)
 
 
 class StairClimbEnv(gym.Env):

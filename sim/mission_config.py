@@ -10,10 +10,10 @@ switch at a close riser (:mod:`sim.mission_policy`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from models.errors import ConfigError
+from models.validate import check_range
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -83,12 +83,8 @@ class MissionConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(f"mission.{name}", v, f"an integer in [{lo}, {hi}]")
-        t = self.time_limit_s
-        if not (isinstance(t, (int, float)) and math.isfinite(t) and 1.0 <= t <= 3600.0):
-            raise ConfigError("mission.time_limit_s", t, "must be in [1, 3600] s")
-        h = self.hold_top_s
-        if not (isinstance(h, (int, float)) and math.isfinite(h) and 0.0 <= h <= 30.0):
-            raise ConfigError("mission.hold_top_s", h, "must be in [0, 30] s")
+        check_range("mission.time_limit_s", self.time_limit_s, 1, 3600, unit="s")
+        check_range("mission.hold_top_s", self.hold_top_s, 0, 30, unit="s")
         for name, hi in (
             ("min_tread_confidence", 1.0),
             ("width_tolerance", 1.0),
@@ -98,9 +94,7 @@ class MissionConfig:
             ("max_overlap", 1.0),
             ("toe_clearance", 0.1),
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 <= v <= hi):
-                raise ConfigError(f"mission.{name}", v, f"in [0, {hi:g}]")
+            check_range(f"mission.{name}", getattr(self, name), 0.0, hi)
         if not isinstance(self.outlier_filter, bool):
             raise ConfigError("mission.outlier_filter", self.outlier_filter, "true or false")
 

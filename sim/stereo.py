@@ -59,6 +59,7 @@ import mujoco
 import numpy as np
 
 from models.errors import ConfigError
+from models.validate import check_range
 from perception.cloud import PointCloud
 from perception.range_image import depth_to_cloud
 
@@ -183,12 +184,8 @@ class StereoConfig:
                 "a non-empty tuple of (yaw in [-60, 60], pitch in [-10, 30]) deg pairs",
             )
         for name, lo, hi in (("turn_s", 0.05, 5.0), ("hold_s", 0.0, 5.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"stereo.{name}", v, f"in [{lo}, {hi}] s")
-        a = self.merge_half_angle_deg
-        if not (isinstance(a, (int, float)) and math.isfinite(a) and 30.0 <= a <= 80.0):
-            raise ConfigError("stereo.merge_half_angle_deg", a, "in [30, 80] deg")
+            check_range(f"stereo.{name}", getattr(self, name), lo, hi, unit="s")
+        check_range("stereo.merge_half_angle_deg", self.merge_half_angle_deg, 30, 80, unit="deg")
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,6 +22,7 @@ from models.geometry import StairModel, Tread
 from models.robot import SOLE_SIZE
 from models.scene import SceneSpec, build_scene, reset_to_start
 from models.staircase import ground_truth
+from models.validate import check_range
 
 SIDES = ("left", "right")
 
@@ -43,8 +44,7 @@ class FallConfig:
             ("max_tilt_deg", self.max_tilt_deg, 1.0, 90.0),
             ("upright_tilt_deg", self.upright_tilt_deg, 0.5, 90.0),
         ):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"fall.{name}", v, f"must be in [{lo}, {hi}]")
+            check_range(f"fall.{name}", v, lo, hi)
         if self.upright_tilt_deg > self.max_tilt_deg:
             raise ConfigError(
                 "fall.upright_tilt_deg",

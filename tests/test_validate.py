@@ -118,3 +118,37 @@ def test_bools_are_rejected_where_they_used_to_pass():
         RobotConfig(torque_limit_scale=True)
     with pytest.raises(ConfigError, match=r"stairs\.rise='0\.1'"):
         StairSpec(rise="0.1")  # a TypeError from the comparison before the fold
+
+
+def _configs():
+    from models.scene import SceneConfig
+    from planning.walk import WalkConfig
+    from sim.climb import ClimbConfig
+    from sim.controller import ControllerConfig
+    from sim.disturbances import PushConfig
+    from sim.env import EnvConfig
+    from sim.mission_config import MissionConfig
+    from sim.stereo import StereoConfig
+    from sim.world import FallConfig
+
+    return [
+        (lambda: SceneConfig(start_distance=0.1), "scene.start_distance=0.1", "[0.3, 3.0] m"),
+        (lambda: WalkConfig(com_height=1.0), "walk.com_height=1.0", "[0.3, 0.8]"),
+        (lambda: ClimbConfig(hold_s=-1.0), "climb.hold_s=-1.0", "[0, 30] s"),
+        (lambda: ControllerConfig(rate_hz=10.0), "controller.rate_hz=10.0", "[50, 500] Hz"),
+        (lambda: ControllerConfig(friction=0.0), "controller.friction=0.0", "> 0"),
+        (lambda: PushConfig(force_n=-1.0, at_time_s=1.0), "disturbance.force_n=-1.0", "(0.0, "),
+        (lambda: EnvConfig(w_height=-1.0), "env.w_height=-1.0", ">= 0"),
+        (lambda: MissionConfig(hold_top_s=True), "mission.hold_top_s=True", "[0, 30] s"),
+        (lambda: StereoConfig(hold_s=9.0), "stereo.hold_s=9.0", "[0.0, 5.0] s"),
+        (lambda: FallConfig(max_tilt_deg=math.nan), "fall.max_tilt_deg=nan", "[1.0, 90.0]"),
+    ]
+
+
+def test_every_folded_config_check_has_the_one_wording():
+    for make, head, interval in _configs():
+        with pytest.raises(ConfigError) as info:
+            make()
+        text = str(info.value)
+        assert text.startswith(f"{head} is invalid: must be a number "), text
+        assert interval in text, text
