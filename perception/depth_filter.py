@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.errors import ConfigError, PointCloudError
+from models.validate import check_range
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
 from perception.range_image import depth_to_cloud
@@ -92,9 +93,7 @@ class DepthFilterConfig:
         if isinstance(b, bool) or not isinstance(b, int) or not 1 <= b <= 16:
             raise ConfigError("depth_filter.block", b, "an integer in [1, 16]")
         for name in ("max_depth", "disparity_sigma", "baseline", "spread_k"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"depth_filter.{name}", v, "a positive finite number")
+            check_range(f"depth_filter.{name}", getattr(self, name), 0, math.inf, lo_open=True)
         if not (0 <= self.min_depth < self.max_depth):
             raise ConfigError("depth_filter.min_depth", self.min_depth, "in [0, max_depth)")
         if not 0 < self.min_valid_fraction <= 1:

@@ -30,12 +30,12 @@ Thresholds (ours, none from the papers): ``half_rows`` 1, ``half_cols`` 2,
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from models.errors import ConfigError
+from models.validate import check_range
 from perception.cloud import PointCloud
 
 
@@ -66,9 +66,7 @@ class OutlierConfig:
         if self.half_rows == 0 and self.half_cols == 0:
             raise ConfigError("outliers.half_cols", 0, "> 0 when half_rows is 0 (empty window)")
         for name in ("distance_floor", "distance_per_metre"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 <= v <= 1.0):
-                raise ConfigError(f"outliers.{name}", v, "a finite number in [0, 1]")
+            check_range(f"outliers.{name}", getattr(self, name), 0, 1)
         if self.distance_floor == 0 and self.distance_per_metre == 0:
             raise ConfigError("outliers.distance_floor", 0.0, "> 0 when distance_per_metre is 0")
 

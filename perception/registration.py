@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.errors import ConfigError
+from models.validate import check_range
 from perception.cloud import PointCloud
 from perception.planes.base import Plane
 
@@ -58,13 +59,19 @@ class RegistrationConfig:
 
     def __post_init__(self):
         for name in ("max_tilt_deg", "max_correction_deg"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 < v < 30.0):
-                raise ConfigError(f"registration.{name}", v, "an angle in (0, 30) deg")
+            check_range(
+                f"registration.{name}",
+                getattr(self, name),
+                0,
+                30,
+                lo_open=True,
+                hi_open=True,
+                unit="deg",
+            )
         for name in ("match_tolerance", "max_shift"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"registration.{name}", v, "a finite number > 0 [m]")
+            check_range(
+                f"registration.{name}", getattr(self, name), 0, math.inf, lo_open=True, unit="m"
+            )
         if isinstance(self.min_points, bool) or not (
             isinstance(self.min_points, int) and self.min_points >= 3
         ):

@@ -122,6 +122,9 @@ def test_bools_are_rejected_where_they_used_to_pass():
 
 def _configs():
     from models.scene import SceneConfig
+    from perception.depth_filter import DepthFilterConfig
+    from perception.outliers import OutlierConfig
+    from perception.registration import RegistrationConfig
     from planning.walk import WalkConfig
     from sim.climb import ClimbConfig
     from sim.controller import ControllerConfig
@@ -142,6 +145,14 @@ def _configs():
         (lambda: MissionConfig(hold_top_s=True), "mission.hold_top_s=True", "[0, 30] s"),
         (lambda: StereoConfig(hold_s=9.0), "stereo.hold_s=9.0", "[0.0, 5.0] s"),
         (lambda: FallConfig(max_tilt_deg=math.nan), "fall.max_tilt_deg=nan", "[1.0, 90.0]"),
+        (lambda: OutlierConfig(distance_floor=2.0), "outliers.distance_floor=2.0", "[0, 1]"),
+        (
+            lambda: RegistrationConfig(max_tilt_deg=30.0),
+            "registration.max_tilt_deg=30.0",
+            "(0, 30) deg",
+        ),
+        (lambda: RegistrationConfig(max_shift=0.0), "registration.max_shift=0.0", "> 0 m"),
+        (lambda: DepthFilterConfig(baseline=math.inf), "depth_filter.baseline=inf", "> 0"),
     ]
 
 
