@@ -23,7 +23,7 @@ import numpy as np
 
 from models.errors import ConfigError
 from models.geometry import StairModel, Tread, counter_clockwise
-from models.validate import check_range
+from models.validate import check_integer, check_range
 
 MIN_INNER_RADIUS = 0.10  # Smallest allowed distance of a winder's inner edge from the newel [m].
 MAX_TOTAL_TURN_DEG = 300.0  # Beyond this the flight would pass over itself [deg].
@@ -58,15 +58,11 @@ class StairSpec:
     """A wall along the inner side of the straight part."""
 
     def __post_init__(self):
-        if isinstance(self.num_steps, bool) or not isinstance(self.num_steps, int):
-            raise ConfigError("stairs.num_steps", self.num_steps, "an integer in [2, 30]")
-        check_range("stairs.num_steps", self.num_steps, 2, 30)
+        check_integer("stairs.num_steps", self.num_steps, 2, 30)
         check_range("stairs.rise", self.rise, 0.0, 0.25, lo_open=True)
         check_range("stairs.going", self.going, FOOT_LENGTH, 0.6)
         check_range("stairs.width", self.width, 0.5, 2.0)
-        if isinstance(self.straight_steps, bool) or not isinstance(self.straight_steps, int):
-            raise ConfigError("stairs.straight_steps", self.straight_steps, "an integer >= 0")
-        check_range("stairs.straight_steps", self.straight_steps, 0, self.num_steps - 1)
+        check_integer("stairs.straight_steps", self.straight_steps, 0, self.num_steps - 1)
         check_range("stairs.turn_per_step_deg", self.turn_per_step_deg, 0.0, 45.0, hi_open=True)
         if self.turn not in ("left", "right"):
             raise ConfigError("stairs.turn", self.turn, "'left' or 'right'")

@@ -1,10 +1,11 @@
-"""The range check of the frozen configs' ``__post_init__``: one rule, one wording.
+"""The range checks of the frozen configs' ``__post_init__``: one rule, one wording.
 
 Every config field that must be a finite number inside an interval is checked by
-:func:`check_range`, which raises :class:`~models.errors.ConfigError` naming the dotted
-field, the rejected value and the interval, e.g. ``stairs.rise=-1.0 is invalid: must be a
-number in (0.0, 0.25]``. Booleans are not numbers here (``True`` is an ``int`` to Python,
-never a length or a gain to a config).
+:func:`check_range`, every one that must be an integer by :func:`check_integer`; both
+raise :class:`~models.errors.ConfigError` naming the dotted field, the rejected value and
+the interval, e.g. ``stairs.rise=-1.0 is invalid: must be a number in (0.0, 0.25]``.
+Booleans are neither (``True`` is an ``int`` to Python, never a length or a count to a
+config).
 """
 
 from __future__ import annotations
@@ -59,4 +60,22 @@ def check_range(
         raise ConfigError(field, value, f"must be a number in {lb}{lo}, {hi}{rb}{suffix}")
 
 
-__all__ = ["check_range", "is_number"]
+def check_integer(field: str, value: object, lo: int, hi: float = math.inf) -> None:
+    """Raise unless ``value`` is an ``int`` (not a bool) in ``[lo, hi]``.
+
+    Args:
+        field: Dotted name of the field (``"stereo.block_size"``), as the error names it.
+        value: The value to check.
+        lo: Smallest allowed value.
+        hi: Largest allowed value; ``math.inf`` for none.
+
+    Raises:
+        ConfigError: ``ConfigError(field, value, "must be an integer in [lo, hi]")``
+            (``"must be an integer >= lo"`` without an upper bound).
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        interval = f">= {lo}" if hi == math.inf else f"in [{lo}, {hi}]"
+        raise ConfigError(field, value, f"must be an integer {interval}")
+
+
+__all__ = ["check_integer", "check_range", "is_number"]

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.errors import ConfigError, PointCloudError
-from models.validate import check_range
+from models.validate import check_integer, check_range
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
 from perception.range_image import depth_to_cloud
@@ -89,9 +89,7 @@ class DepthFilterConfig:
     """Stereo baseline for the noise model [m] (the rig of ``models.robot``)."""
 
     def __post_init__(self):
-        b = self.block
-        if isinstance(b, bool) or not isinstance(b, int) or not 1 <= b <= 16:
-            raise ConfigError("depth_filter.block", b, "an integer in [1, 16]")
+        check_integer("depth_filter.block", self.block, 1, 16)
         for name in ("max_depth", "disparity_sigma", "baseline", "spread_k"):
             check_range(f"depth_filter.{name}", getattr(self, name), 0, math.inf, lo_open=True)
         if not (0 <= self.min_depth < self.max_depth):

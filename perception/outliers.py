@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.errors import ConfigError
-from models.validate import check_range
+from models.validate import check_integer, check_range
 from perception.cloud import PointCloud
 
 
@@ -60,9 +60,7 @@ class OutlierConfig:
             ("half_cols", 0, 10),
             ("min_neighbours", 1, 100),
         ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-                raise ConfigError(f"outliers.{name}", v, f"an integer in [{lo}, {hi}]")
+            check_integer(f"outliers.{name}", getattr(self, name), lo, hi)
         if self.half_rows == 0 and self.half_cols == 0:
             raise ConfigError("outliers.half_cols", 0, "> 0 when half_rows is 0 (empty window)")
         for name in ("distance_floor", "distance_per_metre"):

@@ -36,8 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.errors import ConfigError
-from models.validate import check_range
+from models.validate import check_integer, check_range
 from perception.cloud import PointCloud
 from perception.planes.base import Plane
 
@@ -72,10 +71,7 @@ class RegistrationConfig:
             check_range(
                 f"registration.{name}", getattr(self, name), 0, math.inf, lo_open=True, unit="m"
             )
-        if isinstance(self.min_points, bool) or not (
-            isinstance(self.min_points, int) and self.min_points >= 3
-        ):
-            raise ConfigError("registration.min_points", self.min_points, "an integer >= 3")
+        check_integer("registration.min_points", self.min_points, 3)
 
 
 @dataclass(frozen=True, kw_only=True)

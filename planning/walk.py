@@ -38,7 +38,7 @@ import numpy as np
 
 from models.errors import ConfigError, PlanningError
 from models.geometry import make_transform, yaw_to_rotation
-from models.validate import check_range
+from models.validate import check_integer, check_range
 from planning.footsteps import Footstep
 
 SIDES = ("left", "right")
@@ -101,9 +101,7 @@ class WalkConfig:
             check_range(f"walk.{name}", getattr(self, name), lo, hi)
         if self.com_rise not in ("mid_single", "single"):
             raise ConfigError("walk.com_rise", self.com_rise, "'mid_single' or 'single'")
-        n = self.single_support_timesteps
-        if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 100:
-            raise ConfigError("walk.single_support_timesteps", n, "an integer in [2, 100]")
+        check_integer("walk.single_support_timesteps", self.single_support_timesteps, 2, 100)
 
 
 @dataclass

@@ -13,6 +13,7 @@ from models.config_io import from_dict, load_yaml, merge, parse_overrides, to_di
 from models.robot import RobotConfig
 from models.scene import SceneConfig, SceneSpec
 from models.staircase import StairSpec
+from models.validate import check_integer
 from perception.fusion import FusionConfig
 from perception.outliers import OutlierConfig
 from perception.pipeline import PerceptionConfig
@@ -54,8 +55,7 @@ class Config:
     def __post_init__(self):
         from models.errors import ConfigError
 
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError("seed", self.seed, "an integer >= 0")
+        check_integer("seed", self.seed, 0)
         push, ss = self.disturbance, self.walking.single_support_duration
         if push is not None and push.single_support is not None and push.delay_s >= ss:
             raise ConfigError(

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from models.errors import ConfigError
-from models.validate import check_range
+from models.validate import check_integer, check_range
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -80,9 +80,7 @@ class MissionConfig:
             ("max_retries", 0, 10),
             ("untrusted_rescans", 0, 10),
         ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-                raise ConfigError(f"mission.{name}", v, f"an integer in [{lo}, {hi}]")
+            check_integer(f"mission.{name}", getattr(self, name), lo, hi)
         check_range("mission.time_limit_s", self.time_limit_s, 1, 3600, unit="s")
         check_range("mission.hold_top_s", self.hold_top_s, 0, 30, unit="s")
         for name, hi in (

@@ -59,7 +59,7 @@ import mujoco
 import numpy as np
 
 from models.errors import ConfigError
-from models.validate import check_range
+from models.validate import check_integer, check_range
 from perception.cloud import PointCloud
 from perception.range_image import depth_to_cloud
 
@@ -69,11 +69,6 @@ _MODES = {
     "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
 }
 _BACKGROUND_FRACTION = 0.999  # gt depth >= this fraction of the far plane is background [-]
-
-
-def _int_in(name: str, value, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ConfigError(f"stereo.{name}", value, f"an integer in [{lo}, {hi}]")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -138,31 +133,29 @@ class StereoConfig:
     """Largest angle of the merged image's border from the reference view's axis [deg]."""
 
     def __post_init__(self):
-        _int_in("width", self.width, 16, 4096)
-        _int_in("height", self.height, 16, 4096)
+        check_integer("stereo.width", self.width, 16, 4096)
+        check_integer("stereo.height", self.height, 16, 4096)
         for name in ("left_camera", "right_camera"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise ConfigError(f"stereo.{name}", getattr(self, name), "a camera name")
-        _int_in("min_disparity", self.min_disparity, -256, 256)
-        _int_in("num_disparities", self.num_disparities, 16, 1024)
+        check_integer("stereo.min_disparity", self.min_disparity, -256, 256)
+        check_integer("stereo.num_disparities", self.num_disparities, 16, 1024)
         if self.num_disparities % 16:
             raise ConfigError("stereo.num_disparities", self.num_disparities, "a multiple of 16")
-        _int_in("block_size", self.block_size, 1, 11)
+        check_integer("stereo.block_size", self.block_size, 1, 11)
         if self.block_size % 2 == 0:
             raise ConfigError("stereo.block_size", self.block_size, "odd")
-        _int_in("p1", self.p1, 0, 10**6)
-        _int_in("p2", self.p2, self.p1 + 1, 10**6)
-        _int_in("uniqueness_ratio", self.uniqueness_ratio, 0, 100)
-        _int_in("speckle_window_size", self.speckle_window_size, 0, 10**5)
-        _int_in("speckle_range", self.speckle_range, 0, 256)
-        _int_in("disp12_max_diff", self.disp12_max_diff, -1, 256)
+        check_integer("stereo.p1", self.p1, 0, 10**6)
+        check_integer("stereo.p2", self.p2, self.p1 + 1, 10**6)
+        check_integer("stereo.uniqueness_ratio", self.uniqueness_ratio, 0, 100)
+        check_integer("stereo.speckle_window_size", self.speckle_window_size, 0, 10**5)
+        check_integer("stereo.speckle_range", self.speckle_range, 0, 256)
+        check_integer("stereo.disp12_max_diff", self.disp12_max_diff, -1, 256)
         if self.mode not in _MODES:
             raise ConfigError("stereo.mode", self.mode, f"one of {sorted(_MODES)}")
         if not isinstance(self.pad_left, bool):
             raise ConfigError("stereo.pad_left", self.pad_left, "a bool")
-        d = self.max_depth
-        if not (isinstance(d, (int, float)) and math.isfinite(d) and d > 0):
-            raise ConfigError("stereo.max_depth", d, "a positive number of metres")
+        check_range("stereo.max_depth", self.max_depth, 0, math.inf, lo_open=True, unit="m")
         if self.blank_view not in ("none", "left", "right"):
             raise ConfigError("stereo.blank_view", self.blank_view, "'none', 'left' or 'right'")
         views = self.scan_views_deg

@@ -10,7 +10,7 @@ import pytest
 from models.errors import ConfigError
 from models.robot import RobotConfig
 from models.staircase import StairSpec
-from models.validate import check_range, is_number
+from models.validate import check_integer, check_range, is_number
 from planning.footsteps import FootstepConfig
 from sim.lidar_config import LidarConfig, LidarNoiseConfig
 
@@ -60,6 +60,22 @@ def test_no_upper_bound():
         assert info.value.allowed == "must be a number > 0.0"
     with pytest.raises(ConfigError, match=r"must be a number >= 0\.0 m$"):
         check_range("x.y", -1.0, 0.0, math.inf, unit="m")
+
+
+def test_check_integer():
+    check_integer("x.n", 3, 1, 3)
+    check_integer("x.n", 10**9, 0)
+    for bad, hi, allowed in [
+        (0, 3, "must be an integer in [1, 3]"),
+        (4, 3, "must be an integer in [1, 3]"),
+        (2.0, 3, "must be an integer in [1, 3]"),  # a float, even a whole one
+        (True, 3, "must be an integer in [1, 3]"),
+        (np.int64(2), 3, "must be an integer in [1, 3]"),  # as before: numpy ints are no int
+        (0, math.inf, "must be an integer >= 1"),
+    ]:
+        with pytest.raises(ConfigError) as info:
+            check_integer("x.n", bad, 1, hi)
+        assert info.value.field == "x.n" and info.value.allowed == allowed
 
 
 def test_is_number():
@@ -163,3 +179,33 @@ def test_every_folded_config_check_has_the_one_wording():
         text = str(info.value)
         assert text.startswith(f"{head} is invalid: must be a number "), text
         assert interval in text, text
+
+
+def test_every_folded_integer_check_has_the_one_wording():
+    from perception.depth_filter import DepthFilterConfig
+    from perception.outliers import OutlierConfig
+    from perception.registration import RegistrationConfig
+    from planning.walk import WalkConfig
+    from sim.config import Config
+    from sim.mission_config import MissionConfig
+    from sim.stereo import StereoConfig
+
+    cases = [
+        (lambda: StairSpec(num_steps=2.5), "stairs.num_steps=2.5", "in [2, 30]"),
+        (lambda: StairSpec(straight_steps=-1), "stairs.straight_steps=-1", "in [0, 9]"),
+        (lambda: MissionConfig(max_scans=0), "mission.max_scans=0", "in [1, 100]"),
+        (lambda: OutlierConfig(min_neighbours=0), "outliers.min_neighbours=0", "in [1, 100]"),
+        (lambda: DepthFilterConfig(block=True), "depth_filter.block=True", "in [1, 16]"),
+        (
+            lambda: WalkConfig(single_support_timesteps=1),
+            "walk.single_support_timesteps=1",
+            "in [2, 100]",
+        ),
+        (lambda: RegistrationConfig(min_points=2), "registration.min_points=2", ">= 3"),
+        (lambda: StereoConfig(width=8), "stereo.width=8", "in [16, 4096]"),
+        (lambda: Config(seed=-1), "seed=-1", ">= 0"),
+    ]
+    for make, head, interval in cases:
+        with pytest.raises(ConfigError) as info:
+            make()
+        assert str(info.value) == f"{head} is invalid: must be an integer {interval}"
