@@ -414,7 +414,7 @@ def test_grid_components_equal_scipy_connected_components():
 
 
 def test_radix_argsort_is_a_stable_argsort():
-    from perception.planes.two_point_slice_kernels import radix_argsort
+    from perception.planes.two_point_sort_kernels import radix_argsort
 
     rng = np.random.default_rng(4)
     for high in (1, 50, 2**20, 2**40):
@@ -424,7 +424,7 @@ def test_radix_argsort_is_a_stable_argsort():
 
 
 def test_group_planes_match_lapack():
-    from perception.planes.two_point_slice_kernels import group_planes
+    from perception.planes.two_point_fit_kernels import group_planes
 
     rng = np.random.default_rng(5)
     num = 40
@@ -542,7 +542,7 @@ def test_ransac_on_active_rows_equals_ransac_on_their_copy(clean_scan):
 
 def test_dense_groups_equal_numpy_neighbour_counts():
     from perception.planes.two_point_local import voxel_keys
-    from perception.planes.two_point_slice_kernels import radix_argsort
+    from perception.planes.two_point_sort_kernels import radix_argsort
     from perception.planes.two_point_voxel_kernels import dense_groups, voxel_neighbours
 
     rng = np.random.default_rng(12)

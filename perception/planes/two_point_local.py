@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
-from perception.planes.two_point_slice_kernels import radix_argsort
+from perception.planes.two_point_sort_kernels import radix_argsort
 from perception.planes.two_point_voxel_kernels import block_orientation, cell_positions, flat_keys
 
 _LINE_RATIO = 0.05  # a block with lambda1 < this * lambda2 is a line, not a plane [-]

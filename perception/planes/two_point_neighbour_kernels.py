@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from perception.planes.two_point_slice_kernels import radix_argsort
+from perception.planes.two_point_sort_kernels import radix_argsort, sorted_runs
 
 
 @njit(cache=True)
@@ -58,16 +58,8 @@ def grid_centroids(points: np.ndarray, size: float) -> np.ndarray:
     flat = np.empty(n, np.int64)
     for i in range(n):
         flat[i] = ((ijk[i, 0] - lo[0]) * d1 + ijk[i, 1] - lo[1]) * d2 + ijk[i, 2] - lo[2]
-    order = radix_argsort(flat)
-    cell = np.empty(n, np.int64)
-    m = 0
-    last = -1
-    for t in range(n):
-        k = flat[order[t]]
-        if t == 0 or k != last:
-            m += 1
-            last = k
-        cell[order[t]] = m - 1
+    cells, cell, _ = sorted_runs(flat, radix_argsort(flat))
+    m = len(cells)
     sums = np.zeros((m, 3))
     counts = np.zeros(m)
     for i in range(n):

@@ -24,13 +24,13 @@ import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_local import voxel_keys
-from perception.planes.two_point_slice_kernels import radix_argsort
 from perception.planes.two_point_slicing import (
     _MAD_TO_SIGMA,
     Segment,
     group_fits,
     group_medians,
 )
+from perception.planes.two_point_sort_kernels import radix_argsort
 from perception.planes.two_point_voxel_kernels import (
     dense_groups,
     nearest_planes,
@@ -102,7 +102,7 @@ def _merge_coplanar(segments: list[Segment], config: TwoPointConfig) -> list:
     ]
 
 
-def _planes(points: np.ndarray, groups: list, config: TwoPointConfig):
+def robust_planes(points: np.ndarray, groups: list, config: TwoPointConfig):
     """Robust planes of disjoint point groups: (normals, offsets, robust sigmas).
 
     A total-least-squares fit per group, then one refit of the points within
@@ -148,7 +148,7 @@ def reassign(points: np.ndarray, groups: list, local, config: TwoPointConfig) ->
     """
     if not groups:
         return []
-    normals, offsets, sigmas = _planes(points, groups, config)
+    normals, offsets, sigmas = robust_planes(points, groups, config)
     bound = np.clip(
         config.trim_sigmas * sigmas, 0.5 * config.slice_thickness, config.slice_thickness
     )

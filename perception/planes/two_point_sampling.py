@@ -25,7 +25,7 @@ from perception.planes.two_point_neighbour_kernels import (
     grid_centroids,
     nearest_in_cells,
 )
-from perception.planes.two_point_slice_kernels import radix_argsort
+from perception.planes.two_point_sort_kernels import radix_argsort
 from perception.planes.two_point_voxel_kernels import best_candidate, perpendicular
 
 _SCORE_VECTORS = 1000  # vectors of V that score the RANSAC candidates (ours) [-]

@@ -48,12 +48,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.planes.two_point_config import TwoPointConfig
-from perception.planes.two_point_slice_kernels import (
-    grid_component_labels,
-    group_planes,
-    slice_labels,
-    slice_pass,
-)
+from perception.planes.two_point_fit_kernels import group_planes
+from perception.planes.two_point_grid_kernels import grid_component_labels
+from perception.planes.two_point_slice_kernels import slice_labels, slice_pass
 
 _MAD_TO_SIGMA = 1.4826  # sigma / median absolute deviation of a Gaussian [-]
 _MEDIAN_BINS = 64  # residual histogram bins per half slice for per-cluster medians [-]

@@ -6,9 +6,10 @@ Improved two-point random sampling (Oßwald, Gutmann, Hornung and Bennewitz, Hum
 block of 27 voxels (:mod:`~perception.planes.two_point_local`), the adjacency of segments
 for the merge (11 deg, 3 cm; :mod:`~perception.planes.two_point_refine`) and the final
 reassignment of every point to its nearest nearby plane. Occupied voxels are found once
-(:func:`voxel_neighbours`, sorted keys, one moving pointer per block offset); the labels
-equal those of the numpy formulation they replaced. No thresholds live here; callers pass
-theirs (values on :class:`~perception.planes.two_point_config.TwoPointConfig`).
+(:func:`voxel_neighbours`: keys sorted and numbered by
+:mod:`~perception.planes.two_point_sort_kernels`, one moving pointer per block offset);
+the labels equal those of the numpy formulation they replaced. No thresholds live here;
+callers pass theirs (values on :class:`~perception.planes.two_point_config.TwoPointConfig`).
 
 Compiled on first use and cached on disk (``cache=True``); single-threaded.
 """
@@ -18,7 +19,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from perception.planes.scanline_fit import eigenvector, largest_eigenvalue, smallest_eigenvalue
+from perception.planes.scanline_fit import (
+    covariance,
+    eigenvector,
+    largest_eigenvalue,
+    smallest_eigenvalue,
+)
+from perception.planes.two_point_sort_kernels import sorted_runs
 
 
 @njit(cache=True)
@@ -66,20 +73,8 @@ def voxel_neighbours(keys: np.ndarray, offsets: np.ndarray, order: np.ndarray):
         order (N,) points sorted by voxel, starts (V + 1,) into ``order``,
         around (V, 27) occupied neighbour voxel indices, -1 where empty).
     """
-    n = len(keys)
-    voxel = np.empty(n, np.int64)
-    cells = np.empty(n, np.int64)
-    starts = np.empty(n + 1, np.int64)
-    m = 0
-    for t in range(n):
-        k = keys[order[t]]
-        if m == 0 or cells[m - 1] != k:
-            cells[m] = k
-            starts[m] = t
-            m += 1
-        voxel[order[t]] = m - 1
-    starts[m] = n
-    cells = cells[:m]
+    cells, voxel, starts = sorted_runs(keys, order)
+    m = len(cells)
     around = np.full((m, len(offsets)), -1, np.int64)
     # Offsets in runs of three consecutive keys (the block's columns along the last
     # axis, as two_point_local builds them): one pointer per run, the run's other cells
@@ -102,7 +97,7 @@ def voxel_neighbours(keys: np.ndarray, offsets: np.ndarray, order: np.ndarray):
                 if p < m and cells[p] == target + q:
                     around[v, j + q] = p
                     p += 1
-    return voxel, order, starts[: m + 1], around
+    return voxel, order, starts, around
 
 
 @njit(cache=True)
@@ -302,7 +297,8 @@ def block_orientation(pts, keys, order, offsets, planarity, line_ratio, min_supp
     """Per occupied voxel: the orientation of the points in its block of 27 voxels.
 
     The loop form of ``two_point_local.local_orientation``: per-voxel moments summed over
-    the block, the covariance's smallest and largest eigenvalues by Newton's method on the
+    the block, their covariance (:func:`~perception.planes.scanline_fit.covariance`), its
+    smallest and largest eigenvalues by Newton's method on the
     characteristic cubic (:mod:`~perception.planes.scanline_fit`), the middle one from the
     trace.
 
@@ -317,16 +313,8 @@ def block_orientation(pts, keys, order, offsets, planarity, line_ratio, min_supp
         normals (V, 3) unit, planar (V,) bool).
     """
     n = len(keys)
-    cells = np.empty(n, np.int64)
-    cell = np.empty(n, np.int64)
-    m = 0
-    for t in range(n):
-        k = keys[order[t]]
-        if m == 0 or cells[m - 1] != k:
-            cells[m] = k
-            m += 1
-        cell[order[t]] = m - 1
-    cells = cells[:m]
+    cells, cell, _ = sorted_runs(keys, order)
+    m = len(cells)
     mom = np.zeros((m, 10))
     for i in range(n):
         c = cell[i]
@@ -356,20 +344,14 @@ def block_orientation(pts, keys, order, offsets, planarity, line_ratio, min_supp
             if p < m and cells[p] == target:
                 for q in range(10):
                     block[q] += mom[p, q]
-        w = block[0]
-        mx, my, mz = block[1] / w, block[2] / w, block[3] / w
-        a = block[4] / w - mx * mx
-        b = block[5] / w - mx * my
-        c = block[6] / w - mx * mz
-        d = block[7] / w - my * my
-        e = block[8] / w - my * mz
-        f = block[9] / w - mz * mz
+        a, b, c, d, e, f, _, _, _ = covariance(block)
         lam0 = smallest_eigenvalue(a, b, c, d, e, f)
         lam2 = largest_eigenvalue(a, b, c, d, e, f)
         lam1 = a + d + f - lam0 - lam2
         nx, ny, nz = eigenvector(a, b, c, d, e, f, lam0)
         normals[v, 0], normals[v, 1], normals[v, 2] = nx, ny, nz
-        planar[v] = lam0 <= planarity * lam1 and lam1 >= line_ratio * lam2 and w >= min_support
+        flat = lam0 <= planarity * lam1 and lam1 >= line_ratio * lam2
+        planar[v] = flat and block[0] >= min_support
     return cells, cell, normals, planar
 
 
