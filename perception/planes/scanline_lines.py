@@ -18,9 +18,10 @@ Each piece is split independently of the others, so the recursion runs depth fir
 piece at a time; the result does not depend on the order. The moments and second-difference
 sums of a piece are differences of prefix sums computed once per group (bitwise the direct
 sums for a piece that starts its group; rounding-level differences otherwise), so a split
-costs the run test and the chord pass over the piece, not a new moment pass. The points
-are the valid points of the organized cloud in row-major order, with
-coordinates centred on their mean [m].
+costs the run test and the chord pass over the piece, not a new moment pass; the run and
+distance tests stop at the first point that fails one of them (the decision is the same as
+after a full pass). The points are the valid points of the organized cloud in row-major
+order, with coordinates centred on their mean [m].
 """
 
 from __future__ import annotations
@@ -192,21 +193,24 @@ def extract_lines(
                 + uz * (ux * dxz + uy * dyz + uz * dzz)
             )
             noise2 = max(((dxx + dyy + dzz) - along_dd) / (6.0 * (n - 2)), floor2)
-            # Run test (longest run of points on one side of the line along e2) and the
-            # largest squared distance from the fitted line.
-            max_run, cur, prev, far2 = 0, 0, 2, -np.inf
+            # Run test (a run of more than run_length points on one side of the line along
+            # e2) and the distance test (a point farther than split_factor noise sigmas from
+            # the fitted line), stopping at the first point that fails either: a piece
+            # that splits (a crease, a corner) usually fails within its first run.
+            far_limit = split2 * noise2
+            cur, prev, split = 0, 2, False
             for j in range(s, e):
                 qx, qy, qz = x[j] - mx, y[j] - my, z[j] - mz
                 a2 = qx * ex + qy * ey + qz * ez
                 along = qx * ux + qy * uy + qz * uz
                 fit2 = qx * qx + qy * qy + qz * qz - along * along
-                far2 = max(far2, fit2)
                 # Branch-free: side in {-1, 0, 1}; cur = length of the current run.
                 side = np.int64(a2 > sigma_floor) - np.int64(a2 < -sigma_floor)
                 cur = cur * np.int64(side == prev) + 1
                 prev = side
-                max_run = max(max_run, cur * np.int64(side != 0))
-            split = max_run > run_length or far2 > split2 * noise2
+                if (cur * np.int64(side != 0) > run_length) | (fit2 > far_limit):
+                    split = True
+                    break
             if not split or depth >= max_split_rounds - 1:
                 st_out[out], en_out[out], sig_out[out] = s, e, sigma
                 m_out[out, :] = mw
