@@ -11,9 +11,10 @@ points instead of one numpy / Qhull round trip per plane:
   one compiled loop;
 - the hull by Andrew's monotone chain (Andrew 1979) in numba, after discarding the points
   strictly inside the octagon of the extreme points in 8 directions (Akl & Toussaint 1978)
-  of a subsample of about 256 points (its vertices are points of the set, so the hull is
-  exact), a test without loop-carried state on the contiguous coordinates (SIMD code),
-  which leaves about a tenth of the points (those near straight noisy edges) to sort. Like
+  of all the points (its vertices are points of the set, so the hull is exact), a test
+  without loop-carried state on the contiguous coordinates (SIMD code), which leaves about
+  an eighth of the points (those near straight noisy edges; a fifth with the octagon of a
+  256-point subsample) to sort. Like
   Qhull's 2-D hull it is counter-clockwise and has no collinear vertices (its first vertex
   may differ); when all projected points are collinear the polygon is their two extreme
   points along the first in-plane axis, as in :func:`perception.planes.base.hull_polygon`.
@@ -143,8 +144,9 @@ def hull_xyz(X, Y, Z, normal, offset, inside):
 
     Same projection and in-plane basis ``(u, v)`` as :func:`base.hull_polygon` (in-plane
     coordinates as ``p . u``, equal to ``proj(p) . u`` since ``u`` is orthogonal to the
-    normal). The octagon of the extreme points in 8 directions is taken over a subsample
-    (about 256 of the points): its vertices are points of the set, so a point strictly
+    normal). The octagon of the extreme points in 8 directions (over all the points: a
+    subsample's octagon is smaller and leaves more points to sort, which costs more than
+    the extra pass) has vertices that are points of the set, so a point strictly
     inside it is strictly inside the hull and is discarded; the hull of the survivors is the
     hull of all points. The inside test runs on the contiguous coordinate arrays without
     loop-carried state (so that it compiles to SIMD code), then the survivors are
@@ -165,12 +167,12 @@ def hull_xyz(X, Y, Z, normal, offset, inside):
     s = np.sqrt(ux * ux + uy * uy + uz * uz)
     ux, uy, uz = ux / s, uy / s, uz / s
     vx, vy, vz = ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux
-    # Extreme points of the subsample in 8 directions, counter-clockwise from +u
+    # Extreme points in 8 directions, counter-clockwise from +u
     # (Akl-Toussaint octagon).
     ou = np.empty(8)
     ov = np.empty(8)
     best = np.full(8, -np.inf)
-    for t in range(0, n, max(1, n // 256)):
+    for t in range(n):
         px, py, pz = X[t], Y[t], Z[t]
         u = px * ux + py * uy + pz * uz
         v = px * vx + py * vy + pz * vz
