@@ -353,12 +353,11 @@ def test_stable_argsort_matches_numpy_mergesort():
             np.testing.assert_array_equal(argsort(keys), np.argsort(keys, kind="mergesort"))
 
 
-def test_merge_with_many_labels_takes_the_sorting_path():
-    """Region merging with more than 2**11 labels (no pair bitmap) still merges co-planar
+def test_merge_with_many_labels():
+    """Region merging with sparse labels up to 3000 (pair codes up to 9e6) merges co-planar
     neighbours: two identical regions joined by row edges become one."""
     from perception.planes import scanline_refine
 
-    # The bitmap path serves num**2 <= 2**22; a large label count takes the sorting path.
     m = np.array([[5.0, 0, 0, 0, 1, 0, 0, 1, 0, 0]] * 4)
     label = np.array([0, 3000, 0, 3000])
     src, dst = np.array([0, 1]), np.array([1, 2])
@@ -447,4 +446,19 @@ def test_regrow_takes_lines_of_a_tilted_smaller_region():
     en = st + 20  # no two pieces touch
     new, num = scanline_refine.regrow(m, sigma, label, 2, nbr, ptr, st, en, 2.5, 1.0)
     np.testing.assert_array_equal(new, [0, 0, 0, 0, 0, 0, -1])
+    assert num == 1
+
+
+def test_merge_chains_over_rounds():
+    """Four co-planar regions in a chain merge into one over several rounds (each region
+    merges at most once per round; the pairs carry over with the merged labels)."""
+    from perception.planes import scanline_refine
+
+    x = np.linspace(0.0, 1.0, 20)
+    m = np.array([_line_moments(np.c_[x, np.full(20, 0.05 * r), np.zeros(20)]) for r in range(8)])
+    label = np.array([0, 0, 1, 1, 2, 2, 3, 3])
+    src, dst = np.arange(7), np.arange(1, 8)  # rows 0 - 1 - ... - 7
+    st = np.arange(8) * 25
+    new, num = scanline_refine.merge(m, label, 4, src, dst, st, st + 20, 1.5, 1e-4)
+    np.testing.assert_array_equal(new, np.zeros(8, np.int64))
     assert num == 1

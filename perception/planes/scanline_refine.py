@@ -76,8 +76,26 @@ def compact(label):
 
 
 @njit(cache=True, error_model="numpy")
+def _distinct(codes):
+    """The distinct values of int64 ``codes`` (< 2**53), ascending."""
+    out = np.empty(len(codes), np.int64)
+    k = 0
+    for t in argsort(codes.astype(np.float64)):
+        if k == 0 or codes[t] != out[k - 1]:
+            out[k] = codes[t]
+            k += 1
+    return out[:k]
+
+
+@njit(cache=True, error_model="numpy")
 def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
     """Merge co-planar neighbouring regions, best-fitting pair first (module docstring).
+
+    Rounds of merges: each round tests every pair of neighbouring regions, then merges the
+    passing pairs in order of their joint sigma ratio, each region at most once. The pairs
+    are found once from the segment edges (row edges, touching pieces) and then carried
+    from round to round with the merged labels, so a round costs O(pairs), not
+    O(edges + regions**2).
 
     Returns:
         (labels per segment, number of regions), compacted.
@@ -85,45 +103,24 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
     label = label.copy()
     R = region_moments(m, label, num)
     sigma = region_planes(R, sigma_floor)[3]
-    touch = 0
-    for i in range(len(st) - 1):
-        if en[i] == st[i + 1]:
-            touch += 1
-    ea = np.empty(len(src) + touch, np.int64)
-    eb = np.empty(len(src) + touch, np.int64)
-    ea[: len(src)], eb[: len(src)] = src, dst
-    k = len(src)
-    for i in range(len(st) - 1):
-        if en[i] == st[i + 1]:
-            ea[k], eb[k] = i, i + 1
-            k += 1
-    codes = np.empty(len(ea), np.int64)
+    nc = 0
+    codes = np.empty(len(src) + len(st), np.int64)
+    for e in range(len(src) + len(st) - 1):
+        if e < len(src):
+            i, j = src[e], dst[e]
+        else:  # pieces of one split scan line that touch
+            i = e - len(src)
+            j = i + 1
+            if en[i] != st[j]:
+                continue
+        la, lb = label[i], label[j]
+        if la >= 0 and lb >= 0 and la != lb:
+            codes[nc] = min(la, lb) * num + max(la, lb)
+            nc += 1
+    pairs = _distinct(codes[:nc])  # a * num + b, a < b, ascending
+    root = np.arange(num)  # region each label has merged into
     mw = np.empty(10)
-    while True:
-        nc = 0
-        for e in range(len(ea)):
-            la, lb = label[ea[e]], label[eb[e]]
-            if la >= 0 and lb >= 0 and la != lb:
-                codes[nc] = min(la, lb) * num + max(la, lb)
-                nc += 1
-        if nc == 0:
-            break
-        pairs = np.empty(nc, np.int64)
-        npairs = 0
-        if num * num <= 1 << 22:  # the distinct codes, ascending (as np.unique), by a bitmap
-            seen = np.zeros(num * num, np.bool_)
-            for t in range(nc):
-                seen[codes[t]] = True
-            for code in range(num * num):
-                if seen[code]:
-                    pairs[npairs] = code
-                    npairs += 1
-        else:  # ... or by sorting (codes < num**2 < 2**53: exact as floats)
-            for t in argsort(codes[:nc].astype(np.float64)):
-                if npairs == 0 or codes[t] != pairs[npairs - 1]:
-                    pairs[npairs] = codes[t]
-                    npairs += 1
-        pairs = pairs[:npairs]
+    while len(pairs) > 0:
         ratio = np.empty(len(pairs))
         for p in range(len(pairs)):
             a, b = pairs[p] // num, pairs[p] % num
@@ -147,9 +144,18 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
             merged = True
         if not merged:
             break
-        for i in range(len(label)):
-            if label[i] >= 0:
-                label[i] = into[label[i]]
+        for k in range(num):
+            root[k] = into[root[k]]
+        nc = 0
+        for p in range(len(pairs)):  # the pairs between the merged regions
+            a, b = into[pairs[p] // num], into[pairs[p] % num]
+            if a != b:
+                codes[nc] = min(a, b) * num + max(a, b)
+                nc += 1
+        pairs = _distinct(codes[:nc])
+    for i in range(len(label)):
+        if label[i] >= 0:
+            label[i] = root[label[i]]
     return compact(label)
 
 
