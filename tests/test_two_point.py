@@ -557,3 +557,128 @@ def test_dense_groups_equal_numpy_neighbour_counts():
         # Reference: points of plane p in each point's block of 27 voxels (itself included).
         count = np.array([np.isin(keys[mine], keys[i] + offsets).sum() for i in mine])
         np.testing.assert_array_equal(members[bounds[p] : bounds[p + 1]], mine[count >= 3])
+
+
+# Border refit (perception/planes/two_point_border.py).
+
+
+def _rounded_step(rng: np.random.Generator):
+    """A tread, the riser above it and the next tread, 1 cm grid, 1 mm noise; the riser's
+    bottom 2 cm bulge towards the viewer (up to 4 mm at the crease) and its top 2 cm recede
+    (up to 3 mm at the nosing), as block-median stereo depth rounds a step. Returns
+    (points (N, 3) [m], groups [tread0, riser, tread1])."""
+    y = np.arange(-0.5, 0.5, 0.01)
+    u = np.arange(0.005, 0.3, 0.01)
+    h = np.arange(0.005, 0.12, 0.01)
+    tread0 = np.stack(np.meshgrid(-u, y, [0.0], indexing="ij"), -1).reshape(-1, 3)
+    tread1 = np.stack(np.meshgrid(u, y, [0.12], indexing="ij"), -1).reshape(-1, 3)
+    riser = np.stack(np.meshgrid([0.0], y, h, indexing="ij"), -1).reshape(-1, 3)
+    z = riser[:, 2]
+    riser[:, 0] -= 0.004 * np.clip(1 - z / 0.02, 0, 1)  # bulge at the foot [m]
+    riser[:, 0] += 0.003 * np.clip(1 - (0.12 - z) / 0.02, 0, 1)  # rounded nosing [m]
+    points = np.concatenate([tread0, riser, tread1])
+    points += 0.001 * rng.normal(size=points.shape)
+    sizes = np.cumsum([0, len(tread0), len(riser), len(tread1)])
+    groups = [np.arange(sizes[k], sizes[k + 1]) for k in range(3)]
+    return points - points.mean(axis=0), groups
+
+
+def _tls(points: np.ndarray, groups: list) -> tuple[np.ndarray, np.ndarray]:
+    normals = np.array([np.linalg.eigh(np.cov(points[g].T))[1][:, 0] for g in groups])
+    offsets = np.array([n @ points[g].mean(axis=0) for n, g in zip(normals, groups, strict=True)])
+    return normals, offsets
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(min(1.0, abs(float(a @ b))))))
+
+
+def test_border_points_are_those_near_a_plane_at_an_angle():
+    from perception.planes.two_point_border import border_points
+    from perception.planes.two_point_refine import point_voxels
+
+    points, groups = _rounded_step(np.random.default_rng(20))
+    config = TwoPointConfig()
+    normals, offsets = _tls(points, groups)
+    label = np.full(len(points), -1, dtype=np.int64)
+    for k, g in enumerate(groups):
+        label[g] = k
+    _, order, starts, around = point_voxels(points, config)
+    band = np.full(3, 0.02)  # [m]
+    cos_apart = np.cos(np.radians(11.0))
+    border = border_points(
+        points, order, starts, around, label, 3, normals, offsets, cos_apart, band
+    )
+    # Reference: distance to another plane at > 11 deg below 2 cm (every point here has
+    # the other planes in its block of 6 cm voxels, or is farther than 6 cm from them).
+    dist = np.abs(points @ normals.T - offsets)
+    apart = np.abs(normals @ normals.T) < cos_apart
+    ref = ((dist < 0.02) & apart[label]).any(axis=1)
+    np.testing.assert_array_equal(border, ref)
+    assert 0.2 < border[groups[1]].mean() < 0.5, "riser: top and bottom 2 of 12 cm"
+    # Parallel planes never count: the two treads are 12 cm apart anyway, and with the
+    # riser turned parallel to them nothing is border.
+    flat = normals.copy()
+    flat[1] = normals[0]
+    none = border_points(points, order, starts, around, label, 3, flat, offsets, cos_apart, band)
+    assert not none[groups[0]].any() and not none[groups[2]].any()
+
+
+def test_core_fit_untilts_a_rounded_riser():
+    from perception.planes.two_point_border import core_planes
+
+    points, groups = _rounded_step(np.random.default_rng(21))
+    normals, offsets = _tls(points, groups)
+    fitted, _, refit = core_planes(points, groups, normals, offsets, TwoPointConfig())
+    assert refit.all()
+    riser_true = np.array([1.0, 0.0, 0.0])
+    tls, core = _angle_deg(normals[1], riser_true), _angle_deg(fitted[1], riser_true)
+    # Measured: the fit over all riser points tilts by ~1.5 deg, its core by < 0.1 deg.
+    assert tls > 1.0, tls
+    assert core < 0.3, core
+    for k in (0, 2):  # the treads stay level (to 0.1 deg)
+        assert _angle_deg(fitted[k], np.array([0.0, 0.0, 1.0])) < 0.1
+
+
+def test_border_refit_keeps_labels_and_inliers(clean_scan):
+    rng = np.random.default_rng(22)
+    noisy = nodding_lidar_scan(straight_stairs(), noise_sigma=0.01, rng=rng)
+    ref = segment(noisy, TwoPointConfig(border_band=0.0))
+    seg = segment(noisy)
+    np.testing.assert_array_equal(seg.labels, ref.labels)
+    assert len(seg.planes) == len(ref.planes)
+    moved = 0
+    for p, q in zip(seg.planes, ref.planes, strict=True):
+        np.testing.assert_array_equal(p.inliers, q.inliers)
+        np.testing.assert_allclose(p.centroid, q.centroid, atol=1e-12)  # [m]
+        # Normals keep their orientation; the plane stays within 1 cm at the centroid.
+        assert p.normal @ q.normal > np.cos(np.radians(11.0))
+        assert abs(p.distance(p.centroid[None])[0]) < 0.01
+        np.testing.assert_allclose(np.linalg.norm(p.normal), 1.0, atol=1e-12)
+        rms = np.sqrt(np.mean(p.distance(noisy.points[p.inliers]) ** 2))
+        np.testing.assert_allclose(p.rms, rms, rtol=1e-6, err_msg="rms about the reported plane")
+        moved += not np.array_equal(p.normal, q.normal)
+    assert moved > 0, "some planes border others"
+
+
+def test_border_config_is_validated():
+    with pytest.raises(ConfigError, match="border_band"):
+        TwoPointConfig(border_band=-0.01)
+    with pytest.raises(ConfigError, match="border_min_core"):
+        TwoPointConfig(border_min_core=1.5)
+
+
+def test_trimmed_planes_never_readmit_points_outside_allowed():
+    from perception.planes.two_point_fit_kernels import trimmed_planes
+
+    rng = np.random.default_rng(23)
+    pts = np.column_stack([rng.uniform(-1, 1, (2000, 2)), 0.002 * rng.normal(size=2000)])
+    allowed = np.abs(pts[:, 0]) < 0.5
+    mask = allowed.copy()
+    group = np.zeros(len(pts), dtype=np.int64)
+    counts, mean, _, _, sigma = trimmed_planes(
+        pts, group, allowed, mask, 1, 2, 3.0, 0.001, 1.4826, 0.04, 64
+    )
+    assert not mask[~allowed].any()
+    np.testing.assert_allclose(counts[0], mask.sum())
+    np.testing.assert_allclose(sigma[0], 0.002, rtol=0.2)  # robust sigma of 2 mm noise

@@ -27,8 +27,12 @@ again; each direction is refined from its segments' normals and the cloud re-sli
 it; segments are fitted robustly and rejected when their normal leaves the slicing
 direction or their rms fills the slice; and, after merging, every point is reassigned to
 the nearest nearby plane (the riser strips that tread slices take go back to their
-risers). Organization is ignored, so unorganized clouds and clouds merged from several
-viewpoints work alike.
+risers); finally each plane reports the fit of its core, without the strips within
+``border_band`` of a neighbouring plane at an angle
+(:mod:`~perception.planes.two_point_border`: the creases that stereo rounds and the
+lidar's mixed pixels tilt a riser's fit over all its inliers by 2-5 deg; inliers and
+labels are unchanged). Organization is ignored, so unorganized clouds and clouds merged
+from several viewpoints work alike.
 
 Speed (ours): directions, slices, clusters and merging run on a random subset of at most
 ``segment_max_points`` points; only the final reassignment labels every point (against the
@@ -36,13 +40,15 @@ planes found, with their local orientation from the subset). The loops (each sli
 the local orientation, the merge adjacency, the reassignment, RANSAC scoring and
 supporters, the neighbour search of V on a grid of 7 cm cells instead of a KD-tree) are
 numba kernels (:mod:`~perception.planes.two_point_slice_kernels`,
+:mod:`~perception.planes.two_point_fit_kernels`,
+:mod:`~perception.planes.two_point_grid_kernels`,
 :mod:`~perception.planes.two_point_voxel_kernels` and
 :mod:`~perception.planes.two_point_neighbour_kernels`, single-threaded, compiled on first
-use and cached on disk); every voxel grid is sorted by one stable radix sort, and the
-planes are built in one pass by
-:func:`~perception.planes.scanline_planes.build_planes` (the planes
-:func:`~perception.planes.base.make_plane` builds; the hull may start at another vertex);
-labels are the same as those of the numpy formulation.
+use and cached on disk); every voxel grid is sorted by one stable radix sort
+(:mod:`~perception.planes.two_point_sort_kernels`), and the planes are built in one pass
+as :func:`~perception.planes.scanline_planes.build_planes` builds them (the planes
+:func:`~perception.planes.base.make_plane` builds, the hull may start at another vertex,
+the border refit aside); labels are the same as those of the numpy formulation.
 """
 
 from __future__ import annotations
@@ -55,11 +61,11 @@ import numpy as np
 
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
-from perception.planes.scanline_planes import build_planes
+from perception.planes.two_point_border import border_fitted_planes
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_local import local_orientation
 from perception.planes.two_point_neighbour_kernels import finite_centred
-from perception.planes.two_point_refine import merge, reassign
+from perception.planes.two_point_refine import merge, point_voxels, reassign
 from perception.planes.two_point_sampling import (
     ransac_direction,
     sample_difference_vectors,
@@ -183,6 +189,7 @@ def segment(
     directions = np.zeros((0, 3))
     vectors = np.zeros((0, 3))
     groups: list = []
+    voxels = None
     if len(points) >= config.min_cluster_size:
         sub, sub_config = _subsample(len(points), config, rng)
         vectors, first = sample_difference_vectors(points[sub], sub_config, rng)
@@ -195,17 +202,16 @@ def segment(
         timings["directions_and_slices"] = time.perf_counter() - t0
         groups = [sub[g] for g in merge(points[sub], found, sub_config)]
         timings["merge"] = time.perf_counter() - t0
+        voxels = point_voxels(points, config)
         if config.reassign:
-            groups = reassign(points, groups, local, config)
+            groups = reassign(points, groups, local, config, voxels)
             timings["reassign"] = time.perf_counter() - t0
     groups = [np.sort(g) for g in groups if len(g) >= config.min_cluster_size]
     groups.sort(key=lambda g: (-len(g), int(g[0])))
-    lab = np.full(len(valid), -1, dtype=np.int64)
-    for k, members in enumerate(groups):
-        lab[members] = k
-    # The planes make_plane builds (fit, orientation, hull), for all planes in one pass.
-    planes, labels = build_planes(
-        cloud.points, valid, lab, len(groups), cloud.origins, config.min_cluster_size
+    # The planes make_plane builds (fit, orientation, hull), for all planes in one pass,
+    # each plane's normal and offset fitted without its border strips.
+    planes, labels = border_fitted_planes(
+        cloud.points, valid, points, groups, cloud.origins, config, voxels
     )
     timings["planes"] = time.perf_counter() - t0
     runtime = time.perf_counter() - t0

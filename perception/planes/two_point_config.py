@@ -112,6 +112,14 @@ class TwoPointConfig:
     """Merge segments whose offsets differ by at most this [m] (paper: 0.03)."""
     merge_angle_deg: float = 11.0
     """Merge segments whose normals differ by at most this [deg] (paper: 11)."""
+    border_band: float = 0.02
+    """The reported plane of a segment is refit without its inliers within this distance
+    of a nearby plane at more than ``merge_angle_deg`` to it [m] (ours, post-processing:
+    :mod:`~perception.planes.two_point_border`); half a slice, the strip of a neighbouring
+    plane a slice takes in; 0 = fit all inliers."""
+    border_min_core: float = 0.5
+    """A plane keeps the fit over all its inliers when its core (inliers off the border)
+    holds less than this fraction of them (ours)."""
     seed: int = 0
     """Seed of the generator used when ``segment`` gets no ``rng``."""
 
@@ -141,6 +149,8 @@ class TwoPointConfig:
             ("neighbour_min", 0 <= self.neighbour_min < self.neighbour_max, "in [0, max)"),
             ("direction_voxel", self.direction_voxel >= 0, ">= 0"),
             ("merge_cell", self.merge_cell >= 0, ">= 0"),
+            ("border_band", self.border_band >= 0, ">= 0"),
+            ("border_min_core", 0 <= self.border_min_core <= 1, "in [0, 1]"),
             ("min_direction_support", 0 < self.min_direction_support <= 1, "in (0, 1]"),
             ("histogram_bin", self.histogram_bin <= self.slice_thickness, "<= thickness"),
             ("min_direction_angle_deg", 0 <= self.min_direction_angle_deg < 90, "in [0, 90)"),

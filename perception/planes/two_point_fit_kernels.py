@@ -135,6 +135,39 @@ def _plane_distances(pts, group, mean, normals):
 
 
 @njit(cache=True)
+def trimmed_planes(
+    pts, group, allowed, mask, num, iterations, trim_sigmas, trim_floor, mad_to_sigma, cap, bins
+):
+    """Total-least-squares planes per group, refit ``iterations`` times to the points within
+    ``trim_sigmas`` robust sigmas of the last fit.
+
+    Each round fits the masked points (:func:`group_planes`), takes the robust sigma of
+    their plane distances (``mad_to_sigma`` x their median, from a histogram of ``bins``
+    bins up to ``cap``, :func:`_medians`) and masks the ``allowed`` points of the group
+    within ``max(trim_sigmas * sigma, trim_floor)`` [m]; the final fit is of the last mask.
+
+    Args:
+        pts: (N, 3) points [m], best centred; group: (N,) in [0, num).
+        allowed: (N,) points that may take part in any fit.
+        mask: (N,) points of the first fit; updated in place to the last mask.
+        num: Number of groups; iterations: trimmed refits (>= 0).
+
+    Returns:
+        As :func:`group_planes`, plus the sigmas (G,) [m] of the last round (zeros
+        without rounds).
+    """
+    sigma = np.zeros(num)
+    for _ in range(iterations):
+        counts, mean, normals, eigvals = group_planes(pts, group, mask, num)
+        resid = np.abs(_plane_distances(pts, group, mean, normals))
+        sigma = mad_to_sigma * _medians(resid, group, mask, num, cap, bins)
+        for i in range(len(group)):
+            mask[i] = allowed[i] and resid[i] <= max(trim_sigmas * sigma[group[i]], trim_floor)
+    counts, mean, normals, eigvals = group_planes(pts, group, mask, num)
+    return counts, mean, normals, eigvals, sigma
+
+
+@njit(cache=True)
 def cluster_fits(
     chosen,
     coords,
@@ -236,13 +269,9 @@ def cluster_fits(
     mask = np.empty(m, np.bool_)
     for i in range(m):
         mask[i] = resid[i] <= max(trim_sigmas * sigma[gcomp[i]], trim_floor)
-    for _ in range(2):
-        counts, mean, normals, eigvals = group_planes(pts, gcomp, mask, num)
-        resid = np.abs(_plane_distances(pts, gcomp, mean, normals))
-        sigma = mad_to_sigma * _medians(resid, gcomp, mask, num, cap, median_bins)
-        for i in range(m):
-            mask[i] = resid[i] <= max(trim_sigmas * sigma[gcomp[i]], trim_floor)
-    counts, mean, normals, eigvals = group_planes(pts, gcomp, mask, num)
+    counts, mean, normals, eigvals, sigma = trimmed_planes(
+        pts, gcomp, everyone, mask, num, 2, trim_sigmas, trim_floor, mad_to_sigma, cap, median_bins
+    )
     ok = np.empty(num, np.bool_)
     seg_of = np.full(num, -1, np.int64)
     ns = 0

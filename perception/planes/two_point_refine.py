@@ -124,7 +124,17 @@ def robust_planes(points: np.ndarray, groups: list, config: TwoPointConfig):
     return normals, offsets, sigma
 
 
-def reassign(points: np.ndarray, groups: list, local, config: TwoPointConfig) -> list:
+def point_voxels(points: np.ndarray, config: TwoPointConfig) -> tuple:
+    """The voxels of ``reassign_cell`` of the points: (voxel, order, starts, around) of
+    :func:`~perception.planes.two_point_voxel_kernels.voxel_neighbours`, shared by
+    :func:`reassign` and the border refit (:mod:`~perception.planes.two_point_border`)."""
+    keys, nbr = voxel_keys(points, config.reassign_cell)
+    return voxel_neighbours(keys, nbr, radix_argsort(keys))
+
+
+def reassign(
+    points: np.ndarray, groups: list, local, config: TwoPointConfig, voxels: tuple | None = None
+) -> list:
     """Give every point to the nearest nearby plane within its distance bound.
 
     The planes are refit robustly to ``groups``; a plane is a candidate for a point when
@@ -142,6 +152,7 @@ def reassign(points: np.ndarray, groups: list, local, config: TwoPointConfig) ->
             a point never joins a plane its planar neighbourhood is at an angle to.
         config: ``reassign_cell``, ``trim_sigmas``, ``trim_floor``, ``slice_thickness``,
             ``min_neighbours``, ``local_normal_deg``.
+        voxels: :func:`point_voxels` of ``points``, computed when None.
 
     Returns:
         The new index arrays, one per plane of ``groups`` (possibly empty), sorted.
@@ -156,9 +167,8 @@ def reassign(points: np.ndarray, groups: list, local, config: TwoPointConfig) ->
     label = np.full(len(points), -1, dtype=np.int64)
     for k, g in enumerate(groups):
         label[g] = k
-    keys, nbr = voxel_keys(points, config.reassign_cell)
     cos_max = math.cos(math.radians(config.local_normal_deg))
-    voxel, order, starts, around = voxel_neighbours(keys, nbr, radix_argsort(keys))
+    voxel, order, starts, around = voxels if voxels is not None else point_voxels(points, config)
     chosen = nearest_planes(
         points, voxel, order, starts, around, label, num, normals, offsets, bound,
         np.ascontiguousarray(local[0]), local[1], cos_max, config.trim_floor,
