@@ -25,111 +25,33 @@ error cannot replace a tread that fits its neighbours. The landing comes
 from the newest scan that recognised it; a later scan that sees only the front part of the
 landing (so calls it a tread) does not demote it, unless that scan sees a step or a landing
 above it (then the earlier "landing" was the top tread of a partial view). Finally (shared edges,
-ours) a tread clearly narrower than both its neighbours (a partial view), clearly wider
-than both (a merged outline) or of irregular depth between two regular ones is rebuilt
-between the lower neighbour's back edge and the upper neighbour's front edge; and where two
-consecutive treads disagree on their shared edge (midpoints more than ``edge_tolerance``
-apart), the one whose width is farther off the median takes the other's edge.
+ours, :mod:`perception.fusion_edges`) a tread the newest scan saw that is clearly narrower
+than both its neighbours (a partial view), clearly wider than both (a merged outline) or of
+irregular depth between two regular ones is rebuilt between the lower neighbour's back edge
+and the upper neighbour's front edge; and where two consecutive treads disagree on their
+shared edge (midpoints more than ``edge_tolerance`` apart), the one whose width is farther
+off the median takes the other's edge, if the newest scan saw it.
+
+Evidence (ours, issue #5): a tread no scan has just seen is never re-shaped (only kept or
+replaced by a sighting); a rebuilt or mended tread is never more confident than the
+sightings it is built from; and a sighted tread whose centre fits none of its neighbours
+one rise away loses confidence (times ``inconsistent_factor``), so the mission's trust
+check (:mod:`sim.trust`) rescans it before stepping onto it. The tolerances are in
+:class:`perception.fusion_config.FusionConfig`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from models.errors import ConfigError
 from models.geometry import StairModel, Tread
+from perception.fusion_config import FusionConfig
+from perception.fusion_edges import complete_narrow, mend_edges, widen
 from perception.tread_pairs import centre_fits, containment, pair_offsets, wrap_angle
 from perception.tread_pairs import polygon_area as _area
-
-
-@dataclass(frozen=True, kw_only=True)
-class FusionConfig:
-    """Tolerances of :func:`fuse` (ours; the paper names only "the same height")."""
-
-    level_fraction: float = 1.0 / 3.0
-    """Two steps are at the same level when their heights differ by less than this times
-    the new step's rise."""
-    min_level_tolerance: float = 0.02
-    """...but at least this [m] (guards a badly estimated rise)."""
-    position_tolerance: float = 0.10
-    """A re-sighting is consistent when the centres are this close in xy [m]..."""
-    yaw_tolerance_deg: float = 10.0
-    """...the yaws this close [deg]..."""
-    size_tolerance: float = 0.06
-    """...and depth and width this close [m] (treads only, not the landing);"""
-    min_containment: float = 0.8
-    """...or (a partial view of the same surface) at least this fraction of the smaller
-    outline's area lies inside the other outline."""
-    partial_area_fraction: float = 0.8
-    """A consistent re-sighting whose outline lies inside the earlier one and covers less
-    than this fraction of its area is a partial view: it confirms the step (confidence)
-    but keeps the earlier, more complete geometry."""
-    inconsistent_factor: float = 0.5
-    """An inconsistent re-sighting gets the new confidence times this."""
-    depth_regularity: float = 0.15
-    """Regular going (ours): once the fused model has ``min_regular_treads`` treads, a
-    sighting whose depth is off their median depth by more than this fraction of it is
-    implausible; between an implausible and a plausible sighting of one step the
-    plausible one is kept. 0 disables."""
-    min_regular_treads: int = 3
-    """Treads needed for the median depth of ``depth_regularity``."""
-    complete_narrow: bool = True
-    """Rebuild a tread narrower (or wider) than both neighbours by more than
-    ``size_tolerance``, or whose depth is irregular (``depth_regularity``), from their
-    shared edges (ours; see :func:`_complete_narrow`)."""
-    neighbour_tolerance: float = 0.08
-    """Position consistency (ours): once the fused model has ``min_regular_treads``
-    treads, a sighting whose centre is farther than this [m] (along the ascent; across
-    it, this plus half the width difference: :func:`perception.tread_pairs.centre_fits`)
-    from where the fused neighbours one rise below and above put it (their centres plus
-    or minus the median centre-to-centre going) is implausible, like an irregular depth:
-    between an implausible and a plausible sighting of one step the plausible one is kept
-    (so one outlier-corrupted scan cannot replace a good tread). 0 disables."""
-    edge_tolerance: float = 0.05
-    """Shared edges (ours): when a tread's back edge and the next tread's front edge, the
-    same riser, have midpoints farther apart than this [m] (xy), the tread with the shorter
-    version of that edge takes the other's (see :func:`_mend_edges`), when
-    the result's depth is regular. 0 disables."""
-    mend_width_margin: float = 0.02
-    """...and only when the two versions of the shared edge differ in length by more than
-    this [m] (a clear culprit: the shorter, cut one)."""
-
-    def __post_init__(self):
-        if not 0.0 < self.level_fraction < 0.5:
-            raise ConfigError("fusion.level_fraction", self.level_fraction, "in (0, 0.5)")
-        for name in ("min_level_tolerance", "position_tolerance", "size_tolerance"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"fusion.{name}", v, "a finite number > 0 [m]")
-        if not 0.0 < self.yaw_tolerance_deg < 180.0:
-            raise ConfigError("fusion.yaw_tolerance_deg", self.yaw_tolerance_deg, "in (0, 180)")
-        if not 0.0 < self.partial_area_fraction <= 1.0:
-            raise ConfigError(
-                "fusion.partial_area_fraction", self.partial_area_fraction, "in (0, 1]"
-            )
-        if not 0.0 < self.min_containment <= 1.0:
-            raise ConfigError("fusion.min_containment", self.min_containment, "in (0, 1]")
-        if not 0.0 <= self.depth_regularity < 1.0:
-            raise ConfigError("fusion.depth_regularity", self.depth_regularity, "in [0, 1)")
-        if isinstance(self.min_regular_treads, bool) or not (
-            isinstance(self.min_regular_treads, int) and self.min_regular_treads >= 1
-        ):
-            raise ConfigError("fusion.min_regular_treads", self.min_regular_treads, "an int >= 1")
-        m = self.mend_width_margin
-        if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
-            raise ConfigError("fusion.mend_width_margin", m, "a finite number >= 0 [m]")
-        for name in ("edge_tolerance", "neighbour_tolerance"):
-            e = getattr(self, name)
-            if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
-                raise ConfigError(f"fusion.{name}", e, "a finite number >= 0 [m]")
-        if not 0.0 <= self.inconsistent_factor <= 1.0:
-            raise ConfigError("fusion.inconsistent_factor", self.inconsistent_factor, "in [0, 1]")
-        if not isinstance(self.complete_narrow, bool):
-            raise ConfigError("fusion.complete_narrow", self.complete_narrow, "true or false")
 
 
 def consistent(old: Tread, new: Tread, config: FusionConfig | None = None) -> bool:
@@ -175,7 +97,8 @@ def fuse(
     """
     cfg = config if config is not None else FusionConfig()
     if previous is None:
-        return _assemble(list(new.surfaces), new, scans=1, cfg=cfg)
+        surfaces = list(new.surfaces)
+        return _assemble(surfaces, [True] * len(surfaces), new, scans=1, cfg=cfg)
     old = list(previous.surfaces)
     used = [False] * len(old)
     fused: list[Tread] = []
@@ -232,7 +155,7 @@ def fuse(
             base = o if partial else t  # a smaller view inside the old one confirms it
             if partial and t.confidence > o.confidence:
                 # ...unless it found more risers: its edges, the old view's lateral extent.
-                base = _widen(t, o) or o
+                base = widen(t, o) or o
         elif not t.is_landing and _area(t.polygon[:, :2]) < cfg.partial_area_fraction * _area(
             o.polygon[:, :2]
         ):
@@ -242,9 +165,12 @@ def fuse(
         else:
             conf, base = t.confidence * cfg.inconsistent_factor, t
         fused.append(dataclasses.replace(base, confidence=float(conf)))
-    fused.extend(o for o, u in zip(old, used, strict=True) if not u)
+    sighted = [True] * len(fused)  # every entry so far has a sighting in ``new``
+    unseen = [o for o, u in zip(old, used, strict=True) if not u]
+    fused.extend(unseen)
+    sighted.extend([False] * len(unseen))
     scans = int(previous.extra.get("scans", 1)) + 1
-    return _assemble(fused, new, scans=scans, cfg=cfg)
+    return _assemble(fused, sighted, new, scans=scans, cfg=cfg)
 
 
 def _neighbour_fit(treads: tuple[Tread, ...], cfg: FusionConfig):
@@ -259,19 +185,13 @@ def _neighbour_fit(treads: tuple[Tread, ...], cfg: FusionConfig):
     rule). None when the test cannot be made (tolerance 0, fewer than two consecutive
     pairs to take the going from).
     """
-    if cfg.neighbour_tolerance <= 0 or len(treads) < 3:
+    if cfg.neighbour_tolerance <= 0:
         return None
-    heights = np.array([t.height for t in treads])
-    rise = float(np.median(np.diff(heights)))
+    medians = _median_going(treads, cfg)
+    if medians is None:
+        return None
+    going, rise = medians
     tol_z = cfg.level_fraction * rise
-    goings = [
-        pair_offsets(a, b)[0]
-        for a, b in zip(treads[:-1], treads[1:], strict=True)
-        if abs(b.height - a.height - rise) <= tol_z
-    ]
-    if len(goings) < 2 or rise <= 0:
-        return None
-    going = float(np.median(goings))
     tol = cfg.neighbour_tolerance
 
     def fits(t: Tread) -> bool:
@@ -287,25 +207,66 @@ def _neighbour_fit(treads: tuple[Tread, ...], cfg: FusionConfig):
     return fits
 
 
+def _median_going(treads: tuple[Tread, ...], cfg: FusionConfig) -> tuple[float, float] | None:
+    """``(going, rise)`` [m]: the median centre-to-centre going (:func:`pair_offsets`)
+    of the consecutive pairs one median rise apart (within ``level_fraction`` of it), and
+    that rise; None with fewer than 3 treads or 2 such pairs."""
+    if len(treads) < 3:
+        return None
+    rise = float(np.median(np.diff([t.height for t in treads])))
+    tol_z = cfg.level_fraction * rise
+    goings = [
+        pair_offsets(a, b)[0]
+        for a, b in zip(treads[:-1], treads[1:], strict=True)
+        if abs(b.height - a.height - rise) <= tol_z
+    ]
+    if len(goings) < 2 or rise <= 0:
+        return None
+    return float(np.median(goings)), rise
+
+
 def _assemble(
-    surfaces: list[Tread], new: StairModel, *, scans: int, cfg: FusionConfig
+    surfaces: list[Tread],
+    sighted: list[bool],
+    new: StairModel,
+    *,
+    scans: int,
+    cfg: FusionConfig,
 ) -> StairModel:
     """Sort by height, keep one landing (the highest; lower ones become treads) and nothing
-    above it, re-index."""
-    surfaces = sorted(surfaces, key=lambda t: t.height)
+    above it, rebuild and mend odd treads the newest scan saw (:mod:`perception.fusion_edges`),
+    lower the confidence of sighted treads that fit none of their neighbours
+    (:func:`_doubt_misfits`), re-index.
+
+    Args:
+        surfaces: Fused surfaces, any order.
+        sighted: Per surface, whether the newest scan saw it.
+        new: The newest scan's model (its ``source`` and ``extra`` are kept).
+        scans: Number of scans fused.
+        cfg: Tolerances.
+    """
+    order = sorted(range(len(surfaces)), key=lambda i: surfaces[i].height)
+    surfaces = [surfaces[i] for i in order]
+    sighted = [sighted[i] for i in order]
     landings = [t for t in surfaces if t.is_landing]
     landing = landings[-1] if landings else None
     if landing is not None:
         # Steps above the landing cannot exist: they were false detections.
         top = landing.height - _level_tolerance(landing, cfg)
+        keep = [t is not landing and t.height < top for t in surfaces]
+        sighted = [s for s, k in zip(sighted, keep, strict=True) if k]
         surfaces = [
             dataclasses.replace(t, is_landing=False) if t.is_landing else t
-            for t in surfaces
-            if t is not landing and t.height < top
+            for t, k in zip(surfaces, keep, strict=True)
+            if k
         ]
-    completed = _complete_narrow(surfaces, cfg)
+    completed = complete_narrow(surfaces, cfg, sighted)
     rebuilt = {k for k, (a, b) in enumerate(zip(surfaces, completed, strict=True)) if a is not b}
-    surfaces = _mend_edges(completed, cfg, skip=rebuilt)
+    surfaces = mend_edges(completed, cfg, sighted, skip=rebuilt)
+    # A neighbour mended to its full width can show a tread to be narrow only now.
+    again = [s and k not in rebuilt for k, s in enumerate(sighted)]
+    surfaces = complete_narrow(surfaces, cfg, again)
+    surfaces = _doubt_misfits(surfaces, sighted, cfg)
     treads = tuple(dataclasses.replace(t, index=k) for k, t in enumerate(surfaces))
     if landing is not None:
         landing = dataclasses.replace(landing, index=len(treads))
@@ -314,131 +275,31 @@ def _assemble(
     return StairModel(treads=treads, landing=landing, source=new.source, extra=extra)
 
 
-def _complete_narrow(treads: list[Tread], cfg: FusionConfig) -> list[Tread]:
-    """Shared edges (ours): a tread clearly narrower than both neighbours (a partial view,
-    e.g. a winder seen from the side), clearly wider than both (an outline merged with a
-    neighbouring surface's points) or, between two regular neighbours one rise away, of
-    irregular depth (``depth_regularity``: merged with the next tread's points, or cut)
-    takes its front edge from the lower neighbour's back
-    edge and its back edge from the upper neighbour's front edge, when the result's depth
-    is regular.
-
-    Tread outlines from :func:`perception.stairs.reconstruct` are ``[f0, b0, b1, f1]``
-    (front and back edge ends, the same side first), so consecutive steps share
-    ``prev[b0, b1] = cur[f0, f1]`` and ``cur[b0, b1] = next[f0, f1]``.
-    """
-    if not cfg.complete_narrow or len(treads) < 3:
+def _doubt_misfits(treads: list[Tread], sighted: list[bool], cfg: FusionConfig) -> list[Tread]:
+    """A sighted tread whose centre fits none of its neighbours one rise away
+    (:func:`perception.tread_pairs.centre_fits`, the median going of the other pairs and
+    ``neighbour_tolerance``, as :func:`sim.trust.distrust` blames a displaced tread) gets
+    its confidence times ``inconsistent_factor`` (0.5, ours): a tread that disagrees with
+    its neighbours is not to be trusted more than a first, inconsistent sighting."""
+    if cfg.neighbour_tolerance <= 0 or len(treads) < 4:
         return treads
-    depths = [t.depth for t in treads]
-    median = float(np.median(depths))
-    rise = float(np.median(np.diff([t.height for t in treads])))
     out = list(treads)
-    for k in range(1, len(treads) - 1):
-        prev, cur, nxt = treads[k - 1], treads[k], treads[k + 1]
-        # The rebuilt outline comes from the neighbours' edges only: ``cur`` may have any
-        # outline (e.g. a demoted landing's hull), but the rules by width need 4 vertices.
-        if any(len(t.polygon) != 4 or t.is_landing for t in (prev, nxt)) or cur.is_landing:
+    for k, t in enumerate(treads):
+        if not sighted[k]:
             continue
-        four = len(cur.polygon) == 4
-        narrow = four and cur.width < min(prev.width, nxt.width) - cfg.size_tolerance
-        wide = four and cur.width > max(prev.width, nxt.width) + cfg.size_tolerance
-        # Irregular depth (a merged or cut outline) between two regular neighbours, each
-        # one rise away (no step missing in between).
-        irregular = (
-            cfg.depth_regularity > 0
-            and abs(cur.depth - median) > cfg.depth_regularity * median
-            and all(abs(t.depth - median) <= cfg.depth_regularity * median for t in (prev, nxt))
-            and all(
-                abs(b.height - a.height - rise) <= cfg.level_fraction * rise
-                for a, b in ((prev, cur), (cur, nxt))
-            )
-        )
-        pp, pn = np.asarray(prev.polygon, float), np.asarray(nxt.polygon, float)
-        if not (narrow or wide or irregular):
+        others = tuple(o for i, o in enumerate(treads) if i != k)
+        going = _median_going(others, cfg)
+        if going is None:
             continue
-        rebuilt = _from_edges(cur, pp[1], pp[2], pn[0], pn[3])
-        if abs(rebuilt.depth - median) <= cfg.depth_regularity * median:
-            out[k] = rebuilt
+        rise, pairs = going[1], []
+        for j in (k - 1, k + 1):
+            if 0 <= j < len(treads):
+                lo, hi = (treads[j], t) if j < k else (t, treads[j])
+                if abs(hi.height - lo.height - rise) <= cfg.level_fraction * rise:
+                    pairs.append(centre_fits(lo, hi, going[0], cfg.neighbour_tolerance))
+        if pairs and not any(pairs):
+            out[k] = dataclasses.replace(t, confidence=t.confidence * cfg.inconsistent_factor)
     return out
-
-
-def _mend_edges(treads: list[Tread], cfg: FusionConfig, *, skip=frozenset()) -> list[Tread]:
-    """Shared edges (ours): consecutive treads ``a``, ``b`` (heights one median rise apart)
-    whose shared edge disagrees (``a``'s back and ``b``'s front edge midpoints more than
-    ``edge_tolerance`` apart in xy) are reconciled: the one whose version of the shared
-    edge is shorter, by more than ``mend_width_margin`` (a cut outline), takes the other's
-    version, keeping its own other edge, when the resulting depth
-    is regular (``depth_regularity``). Pairs with a tread in ``skip`` (indices already
-    rebuilt from both neighbours' edges by :func:`_complete_narrow`) are left alone."""
-    if cfg.edge_tolerance <= 0 or len(treads) < 3:
-        return treads
-    depth = float(np.median([t.depth for t in treads]))
-    rise = float(np.median(np.diff([t.height for t in treads])))
-    out = list(treads)
-    for k in range(len(out) - 1):
-        a, b = out[k], out[k + 1]
-        if k in skip or k + 1 in skip:
-            continue
-        if any(len(t.polygon) != 4 or t.is_landing for t in (a, b)):
-            continue
-        if b.height - a.height > 1.5 * rise:  # a step between them is missing
-            continue
-        pa, pb = np.asarray(a.polygon, float), np.asarray(b.polygon, float)
-        if np.linalg.norm((pa[1] + pa[2] - pb[0] - pb[3])[:2]) / 2 <= cfg.edge_tolerance:
-            continue
-        # The shorter version of the shared edge is the cut one (its tread's outline).
-        len_a = float(np.linalg.norm((pa[2] - pa[1])[:2]))
-        len_b = float(np.linalg.norm((pb[3] - pb[0])[:2]))
-        if abs(len_a - len_b) <= cfg.mend_width_margin:  # no clear culprit
-            continue
-        if len_b < len_a:
-            j, rebuilt = k + 1, _from_edges(b, pa[1], pa[2], pb[1], pb[2])
-        else:
-            j, rebuilt = k, _from_edges(a, pa[0], pa[3], pb[0], pb[3])
-        if abs(rebuilt.depth - depth) <= cfg.depth_regularity * depth:
-            out[j] = rebuilt
-    return out
-
-
-def _from_edges(t: Tread, f0, f1, b0, b1) -> Tread:
-    """``t`` with the outline ``[f0, b0, b1, f1]`` (xy [m]) and the centre, yaw, depth and
-    width it implies (as :func:`perception.stairs.reconstruct` derives them)."""
-    f0, f1, b0, b1 = (np.asarray(q, float)[:2] for q in (f0, f1, b0, b1))
-    m_f, m_b = (f0 + f1) / 2, (b0 + b1) / 2
-    nf = np.array([f1[1] - f0[1], f0[0] - f1[0]])
-    nb = np.array([b1[1] - b0[1], b0[0] - b1[0]])
-    nf *= np.sign(nf @ (m_b - m_f)) / max(np.linalg.norm(nf), 1e-12)
-    nb *= np.sign(nb @ (m_b - m_f)) / max(np.linalg.norm(nb), 1e-12)
-    u = nf + nb
-    u /= np.linalg.norm(u)
-    depth = float((m_b - m_f) @ u)
-    c = m_f + u * depth / 2
-    z = t.height
-    return dataclasses.replace(
-        t,
-        center=np.array([c[0], c[1], z]),
-        yaw=math.atan2(u[1], u[0]),
-        depth=depth,
-        width=float(max(np.linalg.norm(f1 - f0), np.linalg.norm(b1 - b0))),
-        polygon=np.array([[*q, z] for q in (f0, b0, b1, f1)]),
-    )
-
-
-def _widen(t: Tread, o: Tread) -> Tread | None:
-    """``t``'s front and back edge lines, bounded along themselves by ``o``'s outline
-    (a partial view with better edges, given the lateral extent of an earlier, wider
-    view, which contains it); None
-    when either is not a 4-vertex tread outline."""
-    if len(t.polygon) != 4 or len(o.polygon) != 4 or t.is_landing or o.is_landing:
-        return None
-    p, q = np.asarray(t.polygon, float)[:, :2], np.asarray(o.polygon, float)[:, :2]
-    ends = []
-    for a, b in ((p[0], p[3]), (p[1], p[2])):  # front edge f0-f1, back edge b0-b1
-        d = (b - a) / max(np.linalg.norm(b - a), 1e-12)
-        s = (q - a) @ d
-        ends.append((a + d * s.min(), a + d * s.max()))
-    (f0, f1), (b0, b1) = ends
-    return _from_edges(t, f0, f1, b0, b1)
 
 
 __all__ = ["FusionConfig", "consistent", "containment", "fuse"]

@@ -358,3 +358,76 @@ def test_irregular_depth_between_regular_neighbours_is_rebuilt(truth):
     np.testing.assert_allclose(fused.treads[4].center, truth.treads[4].center, atol=1e-3)
     off = FusionConfig(complete_narrow=False)
     assert fuse(None, dataclasses.replace(model, treads=tuple(treads)), off).treads[4].depth > 0.4
+
+
+def _narrow(t, cut):
+    """Tread ``t`` without ``cut`` [m] of its left end (outline, width and centre)."""
+    return _partial(t, cut, 0.0)
+
+
+def test_unsighted_tread_is_not_reshaped_by_its_neighbours(truth):
+    """Issue #5: a narrow tread at the top of scan 1 (no upper neighbour, so not rebuilt)
+    is not re-shaped by its neighbours when scan 2 sees only the treads above it; a scan
+    that sees it again may rebuild it."""
+    full = reconstruct(planes_for(truth))
+    treads = list(full.treads)
+    treads[5] = _narrow(treads[5], 0.2)
+    first = dataclasses.replace(full, treads=tuple(treads[:6]), landing=None)
+    second = dataclasses.replace(full, treads=tuple(full.treads[6:8]), landing=None)
+    after1 = fuse(None, first)  # tread 5's front edge mended to tread 4's back edge
+    fused = fuse(after1, second)
+    # Tread 5 keeps scan 1's outline exactly (to float precision) [m]: its cut back edge
+    # is not mended to tread 6's front edge without a new sighting of it.
+    np.testing.assert_allclose(fused.treads[5].polygon, after1.treads[5].polygon, atol=1e-12)
+    assert fused.treads[5].confidence == pytest.approx(after1.treads[5].confidence)
+    # Seen again (still narrow), now between two neighbours: rebuilt to the full width
+    # (1 cm [m]) and on the neighbours' walking line (centre within 1 cm of the truth [m]).
+    third = dataclasses.replace(full, treads=(treads[5],), landing=None)
+    again = fuse(fused, third)
+    np.testing.assert_allclose(again.treads[5].width, truth.treads[5].width, atol=0.01)
+    np.testing.assert_allclose(again.treads[5].center[:2], truth.treads[5].center[:2], atol=0.01)
+
+
+def test_rebuilt_tread_is_never_more_confident_than_its_sightings(truth):
+    """A tread rebuilt from its neighbours' edges takes the lowest confidence among its own
+    sighting and the neighbours' (here the lower neighbour's 0.3)."""
+    model = reconstruct(planes_for(truth))
+    treads = list(model.treads)
+    treads[4] = dataclasses.replace(treads[4], confidence=0.3)
+    treads[5] = _narrow(treads[5], 0.2)
+    fused = fuse(None, dataclasses.replace(model, treads=tuple(treads)))
+    assert fused.treads[5].width > treads[5].width + 0.1  # rebuilt
+    assert fused.treads[5].confidence == pytest.approx(0.3)
+    # Mending takes the lower of the pair's confidences too.
+    t = model.treads[4]
+    along = (t.polygon[3] - t.polygon[0]) / np.linalg.norm(t.polygon[3] - t.polygon[0])
+    poly = t.polygon.copy()
+    poly[0] += 0.11 * along
+    poly[3] += 0.08 * along
+    treads = list(model.treads)
+    treads[3] = dataclasses.replace(treads[3], confidence=0.4)
+    treads[4] = dataclasses.replace(t, polygon=poly, width=t.width - 0.03)
+    mended = fuse(None, dataclasses.replace(model, treads=tuple(treads))).treads[4]
+    np.testing.assert_allclose(mended.polygon[:, :2], t.polygon[:, :2], atol=1e-3)
+    assert mended.confidence == pytest.approx(0.4)
+
+
+def test_sighted_tread_that_fits_no_neighbour_loses_confidence(truth):
+    """A tread seen 15 cm across from where both neighbours put it gets its confidence
+    times ``inconsistent_factor`` (so the mission rescans it); its neighbours, which fit
+    each other's other neighbours, keep theirs."""
+    model = reconstruct(planes_for(truth))
+    t = model.treads[4]
+    left = np.array([-math.sin(t.yaw), math.cos(t.yaw), 0.0])
+    treads = list(model.treads)
+    treads[4] = dataclasses.replace(
+        t, center=t.center + 0.15 * left, polygon=t.polygon + 0.15 * left
+    )
+    cfg = FusionConfig(edge_tolerance=0.0, complete_narrow=False)
+    fused = fuse(None, dataclasses.replace(model, treads=tuple(treads)), cfg)
+    assert fused.treads[4].confidence == pytest.approx(0.5 * t.confidence)
+    for k in (3, 5):
+        assert fused.treads[k].confidence == pytest.approx(model.treads[k].confidence)
+    # A tread kept from an earlier scan is not doubted again (no compounding).
+    later = dataclasses.replace(model, treads=model.treads[7:], landing=model.landing)
+    assert fuse(fused, later, cfg).treads[4].confidence == pytest.approx(0.5 * t.confidence)

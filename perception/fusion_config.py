@@ -1,0 +1,102 @@
+"""Tolerances of the stair-model fusion (:mod:`perception.fusion`).
+
+Oßwald, Gutmann, Hornung and Bennewitz, "From 3D Point Clouds to Climbing Stairs",
+Humanoids 2011, Sec. VI-B fuse steps by "the same height" and give no number; we use a
+third of the rise. Every other tolerance here is ours (the paper has no such rule).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from models.errors import ConfigError
+
+
+@dataclass(frozen=True, kw_only=True)
+class FusionConfig:
+    """Tolerances of :func:`fuse` (ours; the paper names only "the same height")."""
+
+    level_fraction: float = 1.0 / 3.0
+    """Two steps are at the same level when their heights differ by less than this times
+    the new step's rise."""
+    min_level_tolerance: float = 0.02
+    """...but at least this [m] (guards a badly estimated rise)."""
+    position_tolerance: float = 0.10
+    """A re-sighting is consistent when the centres are this close in xy [m]..."""
+    yaw_tolerance_deg: float = 10.0
+    """...the yaws this close [deg]..."""
+    size_tolerance: float = 0.06
+    """...and depth and width this close [m] (treads only, not the landing);"""
+    min_containment: float = 0.8
+    """...or (a partial view of the same surface) at least this fraction of the smaller
+    outline's area lies inside the other outline."""
+    partial_area_fraction: float = 0.8
+    """A consistent re-sighting whose outline lies inside the earlier one and covers less
+    than this fraction of its area is a partial view: it confirms the step (confidence)
+    but keeps the earlier, more complete geometry."""
+    inconsistent_factor: float = 0.5
+    """An inconsistent re-sighting gets the new confidence times this."""
+    depth_regularity: float = 0.15
+    """Regular going (ours): once the fused model has ``min_regular_treads`` treads, a
+    sighting whose depth is off their median depth by more than this fraction of it is
+    implausible; between an implausible and a plausible sighting of one step the
+    plausible one is kept. 0 disables."""
+    min_regular_treads: int = 3
+    """Treads needed for the median depth of ``depth_regularity``."""
+    complete_narrow: bool = True
+    """Rebuild a tread narrower (or wider) than both neighbours by more than
+    ``size_tolerance``, or whose depth is irregular (``depth_regularity``), from their
+    shared edges (ours; see :func:`_complete_narrow`)."""
+    neighbour_tolerance: float = 0.08
+    """Position consistency (ours): once the fused model has ``min_regular_treads``
+    treads, a sighting whose centre is farther than this [m] (along the ascent; across
+    it, this plus half the width difference: :func:`perception.tread_pairs.centre_fits`)
+    from where the fused neighbours one rise below and above put it (their centres plus
+    or minus the median centre-to-centre going) is implausible, like an irregular depth:
+    between an implausible and a plausible sighting of one step the plausible one is kept
+    (so one outlier-corrupted scan cannot replace a good tread). 0 disables."""
+    edge_tolerance: float = 0.05
+    """Shared edges (ours): when a tread's back edge and the next tread's front edge, the
+    same riser, have midpoints farther apart than this [m] (xy), the tread with the shorter
+    version of that edge takes the other's (see :func:`_mend_edges`), when
+    the result's depth is regular. 0 disables."""
+    mend_width_margin: float = 0.02
+    """...and only when the two versions of the shared edge differ in length by more than
+    this [m] (a clear culprit: the shorter, cut one)."""
+
+    def __post_init__(self):
+        if not 0.0 < self.level_fraction < 0.5:
+            raise ConfigError("fusion.level_fraction", self.level_fraction, "in (0, 0.5)")
+        for name in ("min_level_tolerance", "position_tolerance", "size_tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"fusion.{name}", v, "a finite number > 0 [m]")
+        if not 0.0 < self.yaw_tolerance_deg < 180.0:
+            raise ConfigError("fusion.yaw_tolerance_deg", self.yaw_tolerance_deg, "in (0, 180)")
+        if not 0.0 < self.partial_area_fraction <= 1.0:
+            raise ConfigError(
+                "fusion.partial_area_fraction", self.partial_area_fraction, "in (0, 1]"
+            )
+        if not 0.0 < self.min_containment <= 1.0:
+            raise ConfigError("fusion.min_containment", self.min_containment, "in (0, 1]")
+        if not 0.0 <= self.depth_regularity < 1.0:
+            raise ConfigError("fusion.depth_regularity", self.depth_regularity, "in [0, 1)")
+        if isinstance(self.min_regular_treads, bool) or not (
+            isinstance(self.min_regular_treads, int) and self.min_regular_treads >= 1
+        ):
+            raise ConfigError("fusion.min_regular_treads", self.min_regular_treads, "an int >= 1")
+        m = self.mend_width_margin
+        if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+            raise ConfigError("fusion.mend_width_margin", m, "a finite number >= 0 [m]")
+        for name in ("edge_tolerance", "neighbour_tolerance"):
+            e = getattr(self, name)
+            if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
+                raise ConfigError(f"fusion.{name}", e, "a finite number >= 0 [m]")
+        if not 0.0 <= self.inconsistent_factor <= 1.0:
+            raise ConfigError("fusion.inconsistent_factor", self.inconsistent_factor, "in [0, 1]")
+        if not isinstance(self.complete_narrow, bool):
+            raise ConfigError("fusion.complete_narrow", self.complete_narrow, "true or false")
+
+
+__all__ = ["FusionConfig"]
