@@ -350,7 +350,10 @@ def test_noisy_risers_get_back_the_strips_tread_slices_took(seed):
             continue
         plane, share = _best_plane(seg, mask)
         expected = normal if name.startswith("tread") else -normal  # risers: no origins
-        assert abs(plane.normal @ expected) > np.cos(np.radians(3.0)), (name, plane.normal)
+        # Within 4 deg (treads 0.4 deg, risers 1.7 deg measured on seeds 1, 3, 5, 7, 11,
+        # but 3.7 deg for the farthest, sparsest riser of seeds 1 and 3: its core, the
+        # border refit's, is fitted 10.7 cm tall with 1 cm noise; 0.1 / 0.4 deg without).
+        assert abs(plane.normal @ expected) > np.cos(np.radians(4.0)), (name, plane.normal)
         shares[name] = share
     # Measured (seeds 1, 7, 11): risers 0.73-0.96 of their points in one plane, treads
     # 0.94-1.00; the slices alone gave the risers about 0.6. Bounds: 0.65 and 0.9.
