@@ -171,30 +171,34 @@ def hull_xyz(X, Y, Z, normal, offset, inside):
     # (Akl-Toussaint octagon).
     ou = np.empty(8)
     ov = np.empty(8)
-    best = np.full(8, -np.inf)
+    # One running maximum per direction, in registers (first point of ties).
+    b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = -np.inf
+    i0 = i1 = i2 = i3 = i4 = i5 = i6 = i7 = 0
     for t in range(n):
         px, py, pz = X[t], Y[t], Z[t]
         u = px * ux + py * uy + pz * uz
         v = px * vx + py * vy + pz * vz
-        for k in range(8):
-            if k == 0:
-                sc = u
-            elif k == 1:
-                sc = u + v
-            elif k == 2:
-                sc = v
-            elif k == 3:
-                sc = v - u
-            elif k == 4:
-                sc = -u
-            elif k == 5:
-                sc = -u - v
-            elif k == 6:
-                sc = -v
-            else:
-                sc = u - v
-            if sc > best[k]:
-                best[k], ou[k], ov[k] = sc, u, v
+        if u > b0:
+            b0, i0 = u, t
+        if u + v > b1:
+            b1, i1 = u + v, t
+        if v > b2:
+            b2, i2 = v, t
+        if v - u > b3:
+            b3, i3 = v - u, t
+        if -u > b4:
+            b4, i4 = -u, t
+        if -u - v > b5:
+            b5, i5 = -u - v, t
+        if -v > b6:
+            b6, i6 = -v, t
+        if u - v > b7:
+            b7, i7 = u - v, t
+    for k in range(8):
+        t = (i0, i1, i2, i3, i4, i5, i6, i7)[k]
+        px, py, pz = X[t], Y[t], Z[t]
+        ou[k] = px * ux + py * uy + pz * uz
+        ov[k] = px * vx + py * vy + pz * vz
     # Edges of the octagon as half-planes A u + B v > C (inside); degenerate edges skipped.
     A, B, C = np.zeros(8), np.zeros(8), np.full(8, -np.inf)
     edges = 0
