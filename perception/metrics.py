@@ -194,8 +194,10 @@ def plane_angle_errors(
     15 deg of z) whose centroid lies within ``height_tolerance`` [m] of the tread's height
     and inside its outline (grown by ``riser_distance``); its riser the widest vertical
     plane (normal within 15 deg of horizontal, within 20 deg of the front edge's normal)
-    whose top is within ``2 * height_tolerance`` of the height and whose line passes within
-    ``riser_distance`` [m] of the front edge's midpoint.
+    whose top is within ``2 * height_tolerance`` of the height, whose line passes within
+    ``riser_distance`` [m] of the front edge's midpoint and whose centroid lies along the
+    front edge, not beyond its ends by more than ``riser_distance`` (a winder's front edge
+    points at the newel: its line also meets the far side of the newel post).
 
     Returns:
         ``{"parallel_deg": [mean, std], "perpendicular_deg": [mean, std]}``.
@@ -226,8 +228,12 @@ def plane_angle_errors(
             if abs(float(np.max(np.asarray(p.polygon)[:, 2])) - t.height) > 2 * height_tolerance:
                 continue
             nh = n[:2] / np.linalg.norm(n[:2])
-            if abs(float(nh @ (mid - p.centroid[:2]))) <= riser_distance:
-                risers.append(p)
+            if abs(float(nh @ (mid - p.centroid[:2]))) > riser_distance:
+                continue
+            lateral = float(p.centroid[:2] @ d)
+            if not along.min() - riser_distance <= lateral <= along.max() + riser_distance:
+                continue
+            risers.append(p)
         tread_plane = max(support, key=lambda p: len(p.inliers)) if support else None
         riser = max(risers, key=lambda p: len(p.inliers), default=None)
         if tread_plane is not None:

@@ -5,7 +5,14 @@ import math
 
 import numpy as np
 import pytest
-from test_stairs import front_edge, planes_for, planes_from_groups, spiral, surface_points
+from test_stairs import (
+    front_edge,
+    planes_for,
+    planes_from_groups,
+    sample_riser,
+    spiral,
+    surface_points,
+)
 
 from models.geometry import StairModel
 from models.staircase import StairSpec, ground_truth
@@ -135,6 +142,26 @@ def test_plane_angles_of_tilted_tread_planes():
     np.testing.assert_allclose(
         r["perpendicular_deg"], [np.mean(expected), np.std(expected)], atol=0.01
     )
+
+
+def test_riser_beyond_the_front_edge_is_not_taken():
+    """A vertical plane on the line of a tread's front edge but past its end (a winder's edge
+    points at the newel, whose far side lies on that line) is not that tread's riser, even
+    when it is larger and turned 5 deg: the angles stay those of the true risers (0)."""
+    truth = spiral("left", num_steps=6)
+    groups = surface_points(truth)
+    t = truth.surfaces[4]
+    a0, b0 = front_edge(t)
+    d = (b0 - a0) / np.linalg.norm(b0 - a0)
+    start = b0 + d * 0.15  # 15 cm past the edge's end, on its line
+    c, s_ = math.cos(math.radians(5.0)), math.sin(math.radians(5.0))
+    d_rot = np.array([c * d[0] - s_ * d[1], s_ * d[0] + c * d[1]])
+    decoy = sample_riser(start, start + 0.2 * d_rot, t.height - 0.5, t.height, 0.01)
+    clean = plane_angle_errors(planes_from_groups(groups), truth)
+    with_decoy = plane_angle_errors(planes_from_groups([*groups, decoy]), truth)
+    for key in ("parallel_deg", "perpendicular_deg"):
+        np.testing.assert_allclose(with_decoy[key], clean[key], atol=1e-9, err_msg=key)
+        np.testing.assert_allclose(clean[key], [0.0, 0.0], atol=1e-6, err_msg=key)
 
 
 def test_table_one_values():
