@@ -35,7 +35,8 @@ off the median takes the other's edge, if the newest scan saw it.
 Evidence (ours, issue #5): a tread no scan has just seen is never re-shaped (only kept or
 replaced by a sighting); a rebuilt or mended tread is never more confident than the
 sightings it is built from; and a sighted tread whose centre fits none of its neighbours
-one rise away loses confidence (times ``inconsistent_factor``), so the mission's trust
+one rise away can be made to lose confidence (times ``misfit_factor``; off by default, see
+there), so the mission's trust
 check (:mod:`sim.trust`) rescans it before stepping onto it. The tolerances are in
 :class:`perception.fusion_config.FusionConfig`.
 """
@@ -263,9 +264,6 @@ def _assemble(
     completed = complete_narrow(surfaces, cfg, sighted)
     rebuilt = {k for k, (a, b) in enumerate(zip(surfaces, completed, strict=True)) if a is not b}
     surfaces = mend_edges(completed, cfg, sighted, skip=rebuilt)
-    # A neighbour mended to its full width can show a tread to be narrow only now.
-    again = [s and k not in rebuilt for k, s in enumerate(sighted)]
-    surfaces = complete_narrow(surfaces, cfg, again)
     surfaces = _doubt_misfits(surfaces, sighted, cfg)
     treads = tuple(dataclasses.replace(t, index=k) for k, t in enumerate(surfaces))
     if landing is not None:
@@ -279,9 +277,9 @@ def _doubt_misfits(treads: list[Tread], sighted: list[bool], cfg: FusionConfig) 
     """A sighted tread whose centre fits none of its neighbours one rise away
     (:func:`perception.tread_pairs.centre_fits`, the median going of the other pairs and
     ``neighbour_tolerance``, as :func:`sim.trust.distrust` blames a displaced tread) gets
-    its confidence times ``inconsistent_factor`` (0.5, ours): a tread that disagrees with
-    its neighbours is not to be trusted more than a first, inconsistent sighting."""
-    if cfg.neighbour_tolerance <= 0 or len(treads) < 4:
+    its confidence times ``misfit_factor`` (ours; 1, off, by default): a tread that
+    disagrees with its neighbours is not to be trusted like one that fits them."""
+    if cfg.misfit_factor >= 1.0 or cfg.neighbour_tolerance <= 0 or len(treads) < 4:
         return treads
     out = list(treads)
     for k, t in enumerate(treads):
@@ -298,7 +296,7 @@ def _doubt_misfits(treads: list[Tread], sighted: list[bool], cfg: FusionConfig) 
                 if abs(hi.height - lo.height - rise) <= cfg.level_fraction * rise:
                     pairs.append(centre_fits(lo, hi, going[0], cfg.neighbour_tolerance))
         if pairs and not any(pairs):
-            out[k] = dataclasses.replace(t, confidence=t.confidence * cfg.inconsistent_factor)
+            out[k] = dataclasses.replace(t, confidence=t.confidence * cfg.misfit_factor)
     return out
 
 

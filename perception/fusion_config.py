@@ -37,6 +37,14 @@ class FusionConfig:
     but keeps the earlier, more complete geometry."""
     inconsistent_factor: float = 0.5
     """An inconsistent re-sighting gets the new confidence times this."""
+    misfit_factor: float = 1.0
+    """A tread the newest scan saw whose centre fits none of its neighbours one rise away
+    (:func:`perception.tread_pairs.centre_fits`, ``neighbour_tolerance``) gets its
+    confidence times this (ours). 1 (default) disables: at 0.5 the lidar mission of
+    seed 3 (``tests/test_mission.py``) stopped on tread 3 (tread 4's confidence 0.45
+    after 2 rescans), since every re-sighting is doubted again; the mission's trust check
+    (:func:`sim.trust.distrust`) already refuses a tread that fits none of its
+    neighbours, by position."""
     depth_regularity: float = 0.15
     """Regular going (ours): once the fused model has ``min_regular_treads`` treads, a
     sighting whose depth is off their median depth by more than this fraction of it is
@@ -93,6 +101,8 @@ class FusionConfig:
             e = getattr(self, name)
             if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
                 raise ConfigError(f"fusion.{name}", e, "a finite number >= 0 [m]")
+        if not 0.0 <= self.misfit_factor <= 1.0:
+            raise ConfigError("fusion.misfit_factor", self.misfit_factor, "in [0, 1]")
         if not 0.0 <= self.inconsistent_factor <= 1.0:
             raise ConfigError("fusion.inconsistent_factor", self.inconsistent_factor, "in [0, 1]")
         if not isinstance(self.complete_narrow, bool):

@@ -17,11 +17,8 @@ Evidence rules (ours, issue #5: a fused tread rebuilt between its neighbours wit
 sighting put the robot's foot 9 cm off and it fell): only a tread *sighted in the newest
 scan* may be re-shaped (a tread kept from earlier scans keeps its geometry whatever its
 neighbours do, so one re-shaped tread cannot re-shape the next at the following scan);
-a re-shaped tread is never more confident than the least confident of the sightings it is
-built from (its own and the neighbours' whose edges it takes); and a re-shaped tread keeps
-its neighbours' walking line (:func:`from_edges` between its crossings of the shared edges),
-so a rebuilt winder is not pulled outwards to the midpoint of its neighbours' longer edges
-(the 9 cm of issue #5).
+and a re-shaped tread is never more confident than the least confident of the sightings it
+is built from (its own and the neighbours' whose edges it takes).
 """
 
 from __future__ import annotations
@@ -85,12 +82,7 @@ def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bo
         if not (narrow or wide or irregular):
             continue
         pp, pn = np.asarray(prev.polygon, float), np.asarray(nxt.polygon, float)
-        # On the neighbours' walking line: where it crosses the shared edges (a tread's
-        # centre is its walking line's crossing of its front edge plus half its depth
-        # along its ascent, as :func:`perception.stairs.reconstruct` puts it).
-        p_f = _crossing(prev, +1.0)
-        p_b = _crossing(nxt, -1.0)
-        rebuilt = from_edges(cur, pp[1], pp[2], pn[0], pn[3], walk=(p_f, p_b))
+        rebuilt = from_edges(cur, pp[1], pp[2], pn[0], pn[3])
         if rebuilt is not None and abs(rebuilt.depth - median) <= cfg.depth_regularity * median:
             conf = min(cur.confidence, prev.confidence, nxt.confidence)
             out[k] = dataclasses.replace(rebuilt, confidence=float(conf))
@@ -151,24 +143,13 @@ def mend_edges(
     return out
 
 
-def _crossing(t: Tread, side: float) -> np.ndarray:
-    """Where ``t``'s walking line crosses its back (``side`` +1) or front (-1) edge, xy [m]."""
-    u = np.array([math.cos(t.yaw), math.sin(t.yaw)])
-    return np.asarray(t.center, float)[:2] + side * u * t.depth / 2
-
-
-def from_edges(t: Tread, f0, f1, b0, b1, *, walk=None) -> Tread | None:
-    """``t`` with the outline ``[f0, b0, b1, f1]`` (xy [m]) and the pose it implies.
-
-    The ascent ``u`` is the bisector of the two edges' normals (as
-    :func:`perception.stairs.reconstruct` derives it). Without ``walk`` the depth is the
-    edges' midpoints' distance along ``u`` and the centre half of it from the front
-    edge's midpoint; with ``walk = (p_f, p_b)`` (xy [m], where the walking line crosses the front
-    and back edge) the centre is their middle and the depth their distance along ``u``
-    (for a winder, the edges' midpoints are off the walking line by an amount that
-    depends on the edges' lengths). None when an edge is degenerate or more than 60 deg
-    off the ascent's normal.
-    """
+def from_edges(t: Tread, f0, f1, b0, b1) -> Tread | None:
+    """``t`` with the outline ``[f0, b0, b1, f1]`` (xy [m]) and the centre, yaw, depth and
+    width it implies (as :func:`perception.stairs.reconstruct` derives them): the ascent
+    ``u`` is the bisector of the two edges' normals, the depth the edges' midpoints'
+    distance along it, the centre half of it from the front edge's midpoint, the width
+    the longer edge. None when an edge is degenerate or more than 60 deg off the
+    ascent's normal."""
     f0, f1, b0, b1 = (np.asarray(q, float)[:2] for q in (f0, f1, b0, b1))
     m_f, m_b = (f0 + f1) / 2, (b0 + b1) / 2
     nf = np.array([f1[1] - f0[1], f0[0] - f1[0]])
@@ -183,12 +164,8 @@ def from_edges(t: Tread, f0, f1, b0, b1, *, walk=None) -> Tread | None:
     u /= np.linalg.norm(u)
     if min(u @ nf, u @ nb) < 0.5:  # an edge more than 60 deg off the ascent's normal
         return None
-    if walk is None:
-        depth = float((m_b - m_f) @ u)
-        c = m_f + u * depth / 2
-    else:
-        p_f, p_b = (np.asarray(q, float)[:2] for q in walk)
-        depth, c = float((p_b - p_f) @ u), (p_f + p_b) / 2
+    depth = float((m_b - m_f) @ u)
+    c = m_f + u * depth / 2
     if depth <= 0:
         return None
     z = t.height

@@ -235,6 +235,7 @@ def test_partial_view_after_full_keeps_geometry(truth):
         ("yaw_tolerance_deg", 0),
         ("min_containment", 0.0),
         ("partial_area_fraction", 1.5),
+        ("misfit_factor", 1.5),
     ],
 )
 def test_config_validation(field, value):
@@ -413,9 +414,9 @@ def test_rebuilt_tread_is_never_more_confident_than_its_sightings(truth):
 
 
 def test_sighted_tread_that_fits_no_neighbour_loses_confidence(truth):
-    """A tread seen 15 cm across from where both neighbours put it gets its confidence
-    times ``inconsistent_factor`` (so the mission rescans it); its neighbours, which fit
-    each other's other neighbours, keep theirs."""
+    """With ``misfit_factor`` 0.5, a tread seen 15 cm across from where both neighbours put
+    it gets its confidence halved (so the mission rescans it); its neighbours, which fit
+    their other neighbours, keep theirs. The default (1) leaves it."""
     model = reconstruct(planes_for(truth))
     t = model.treads[4]
     left = np.array([-math.sin(t.yaw), math.cos(t.yaw), 0.0])
@@ -423,9 +424,12 @@ def test_sighted_tread_that_fits_no_neighbour_loses_confidence(truth):
     treads[4] = dataclasses.replace(
         t, center=t.center + 0.15 * left, polygon=t.polygon + 0.15 * left
     )
-    cfg = FusionConfig(edge_tolerance=0.0, complete_narrow=False)
-    fused = fuse(None, dataclasses.replace(model, treads=tuple(treads)), cfg)
+    cfg = FusionConfig(edge_tolerance=0.0, complete_narrow=False, misfit_factor=0.5)
+    odd = dataclasses.replace(model, treads=tuple(treads))
+    fused = fuse(None, odd, cfg)
     assert fused.treads[4].confidence == pytest.approx(0.5 * t.confidence)
+    default = fuse(None, odd, dataclasses.replace(cfg, misfit_factor=1.0))
+    assert default.treads[4].confidence == pytest.approx(t.confidence)
     for k in (3, 5):
         assert fused.treads[k].confidence == pytest.approx(model.treads[k].confidence)
     # A tread kept from an earlier scan is not doubted again (no compounding).
