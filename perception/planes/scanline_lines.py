@@ -36,7 +36,7 @@ from perception.planes.scanline_fit import line_of, njit
 @njit(cache=True, error_model="numpy")
 def _finite(px, py, pz):
     """Whether all three coordinates are finite: ``v - v`` is 0 for a finite ``v`` and NaN
-    for NaN or +-inf (branch-free; a fifth less CPU than three ``math.isfinite`` here)."""
+    for NaN or +-inf (branch-free; about a tenth less CPU than three ``math.isfinite``)."""
     return (px - px == 0.0) & (py - py == 0.0) & (pz - pz == 0.0)
 
 
