@@ -336,7 +336,8 @@ def plan_footsteps(
             )
         prev_yaw = t.yaw
         if t.is_landing:
-            pair = {s: _place_on_landing(t, s, cfg) for s in ("left", "right")}
+            walking_xy = 0.5 * (steps[-1].position[:2] + steps[-2].position[:2])
+            pair = place_on_landing(t, cfg, walking_xy)
         else:
             pair = place_on_tread(t, cfg)
         for side in (cfg.lead, "right" if cfg.lead == "left" else "left"):
@@ -348,14 +349,41 @@ def plan_footsteps(
     return steps
 
 
-def _place_on_landing(landing: Tread, side: Side, cfg: FootstepConfig) -> np.ndarray:
-    """Sole on the landing: heels ``landing_setback`` past its nosing, across the walking line."""
+def place_on_landing(
+    landing: Tread, cfg: FootstepConfig, walking_xy: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Both soles on the landing: heels ``landing_setback`` past its nosing, on the flight's line.
+
+    The pair is centred where the line of ascent through ``walking_xy`` (the middle of the
+    last pair of soles, on the last tread's walking line) crosses the landing, not on the
+    landing's centre: a spiral's landing is wider than the flight and its centre lies off
+    the walking line, so stepping to it means a last step sideways (measured on this
+    simulator: with a landing seen whole, 18 cm inwards, the robot fell on that step).
+    When a sole does not fit there, the pair moves towards the landing's centre in 1 cm
+    steps.
+
+    Args:
+        landing: The landing.
+        cfg: Footstep geometry.
+        walking_xy: Middle of the previous pair of soles, (2,) [m].
+
+    Raises:
+        PlanningError: No lateral position lets both soles (with margins) fit.
+    """
     R = yaw_to_rotation(landing.yaw)
-    y = (cfg.feet_spacing / 2) * (1.0 if side == "left" else -1.0)
     x = -landing.depth / 2 + cfg.landing_setback + cfg.foot_length / 2
-    p = landing.center + R @ np.array([x, y, 0.0])
-    p[2] = landing.height
-    T = make_transform(R, p)
-    if not _fits(landing, T, cfg):
-        raise PlanningError(f"tread {landing.index} (landing): the {side} sole does not fit")
-    return T
+    y_walk = float((np.asarray(walking_xy, float) - landing.center[:2]) @ R[:2, 1])
+    half = cfg.feet_spacing / 2
+    n = int(math.ceil(abs(y_walk) / 0.01))
+    for y in [y_walk - math.copysign(0.01 * k, y_walk) for k in range(n)] + [0.0]:
+        pair = {}
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            p = landing.center + R @ np.array([x, y + sign * half, 0.0])
+            p[2] = landing.height
+            pair[side] = make_transform(R, p)
+        if all(_fits(landing, T, cfg) for T in pair.values()):
+            return pair
+    raise PlanningError(
+        f"tread {landing.index} (landing): a pair of soles does not fit between the flight's "
+        f"walking line ({y_walk:+.3f} m from the landing's centre) and its centre"
+    )

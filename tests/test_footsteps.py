@@ -1,5 +1,6 @@
 """Footstep planner: soles inside their treads, step-to gait, refusals."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 from models.errors import ConfigError, PlanningError
 from models.geometry import make_transform, yaw_to_rotation
 from models.staircase import StairSpec, ground_truth
-from planning.footsteps import FootstepConfig, plan_footsteps, sole_corners
+from planning.footsteps import FootstepConfig, place_on_landing, plan_footsteps, sole_corners
 
 
 def _start(x=-0.7, y=0.0, yaw=0.0, spacing=0.237):
@@ -108,3 +109,43 @@ def test_config_validated():
         FootstepConfig(feet_spacing=0.05)
     with pytest.raises(ConfigError, match="footsteps.lead"):
         FootstepConfig(lead="middle")
+
+
+@pytest.mark.parametrize("shift", [0.18, -0.18])
+def test_landing_soles_stay_on_the_flights_walking_line(shift):
+    """A landing seen wider, its centre 18 cm to one side of the walking line: the last pair
+    still lands straight ahead of the pair on the last tread (no sideways last step)."""
+    model = ground_truth(StairSpec())
+    land = model.landing
+    R = yaw_to_rotation(land.yaw)
+    center = land.center + R @ np.array([0.0, shift, 0.0])
+    hx, hy = land.depth / 2, land.width / 2 + abs(shift)
+    corners = np.array([[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]])
+    wide = dataclasses.replace(land, center=center, width=2 * hy, polygon=center + corners @ R.T)
+    moved = dataclasses.replace(model, landing=wide)
+    for m in (model, moved):
+        steps = plan_footsteps(m, *_start())
+        top = len(m.surfaces) - 1
+        last = [s.position for s in steps if s.surface == top - 1]
+        on_landing = [s for s in steps if s.surface == top]
+        assert len(last) == 2 and len(on_landing) == 2
+        lateral = np.mean([s.position for s in on_landing], axis=0) - np.mean(last, axis=0)
+        assert abs(float(lateral[:2] @ R[:2, 1])) < 0.01  # on the walking line [m]
+        for s in on_landing:
+            cfg = FootstepConfig()
+            corners_xy = sole_corners(s.T_world_sole, cfg.foot_length, cfg.foot_width)
+            assert all(m.landing.contains_xy(c) for c in corners_xy)
+
+
+def test_landing_pair_moves_towards_the_centre_when_the_line_misses_it():
+    """Walking line 0.3 m outside a 0.9 m landing: the pair is put where both soles fit."""
+    model = ground_truth(StairSpec())
+    land = model.landing
+    R = yaw_to_rotation(land.yaw)
+    walking_xy = (land.center + R @ np.array([0.0, 0.3, 0.0]))[:2]
+    pair = place_on_landing(land, FootstepConfig(), walking_xy)
+    cfg = FootstepConfig()
+    lateral = [float((pair[s][:3, 3] - land.center) @ R[:, 1]) for s in ("left", "right")]
+    limit = land.width / 2 - cfg.side_margin - cfg.foot_width / 2
+    assert max(abs(v) for v in lateral) <= limit + 1e-9
+    assert max(lateral) > limit - 0.011  # as near the walking line as fits (1 cm steps)
