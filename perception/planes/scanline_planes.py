@@ -68,20 +68,32 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
     X, Y, Z = np.empty(bounds[K]), np.empty(bounds[K]), np.empty(bounds[K])
     labels = np.full(points.shape[0], -1, np.int32)
     sums = np.zeros((K, 3))
-    for p in range(len(lab)):
-        if lab[p] >= 0:
-            k = plane_of_label[lab[p]]
-            if k >= 0:
-                i = idx[p]
-                px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-                f = fill[k]
-                members[f] = i
-                X[f], Y[f], Z[f] = px, py, pz
-                fill[k] = f + 1
-                labels[i] = k
-                sums[k, 0] += px
-                sums[k, 1] += py
-                sums[k, 2] += pz
+    # Runs of equal labels (a scan-line piece's points are consecutive): the fill position
+    # and the coordinate sums stay in registers along a run instead of a store-to-load
+    # chain through memory per point (the same additions in the same order: same sums).
+    npts = len(lab)
+    p = 0
+    while p < npts:
+        kl = lab[p]
+        k = plane_of_label[kl] if kl >= 0 else -1
+        if k < 0:
+            p += 1
+            continue
+        f = fill[k]
+        s0, s1, s2 = sums[k, 0], sums[k, 1], sums[k, 2]
+        while p < npts and lab[p] == kl:
+            i = idx[p]
+            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+            members[f] = i
+            X[f], Y[f], Z[f] = px, py, pz
+            f += 1
+            labels[i] = k
+            s0 += px
+            s1 += py
+            s2 += pz
+            p += 1
+        fill[k] = f
+        sums[k, 0], sums[k, 1], sums[k, 2] = s0, s1, s2
     centroids = np.zeros((K, 3))
     covs = np.zeros((K, 3, 3))
     views = np.zeros((K, 3))
