@@ -1,0 +1,240 @@
+"""Scan-line grouping, output: convex hulls of the planes' inliers on their planes (numba).
+
+The polygon :func:`perception.planes.base.hull_polygon` computes (with Qhull), for all the
+planes of a segmentation in one compiled call: Andrew's monotone chain (Andrew 1979) on
+the points left after discarding those strictly inside the octagon of the extreme points
+in 8 directions (Akl & Toussaint 1978) of all the points (its vertices are points of the
+set, so the hull is exact). The in-plane coordinates are computed once per point, in the
+octagon pass, and kept for the inside test (without loop-carried state, SIMD code) and
+the gather of the survivors (about an eighth of the points, those near straight noisy
+edges), which are sorted. Like Qhull's 2-D hull it is counter-clockwise and has no
+collinear vertices (its first vertex may differ); when all projected points are collinear
+the polygon is their two extreme points along the first in-plane axis, as in
+:func:`perception.planes.base.hull_polygon`. Used by
+:mod:`perception.planes.scanline_planes` and the two-point border refit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.planes.scanline_fit import njit
+
+
+@njit(cache=True, error_model="numpy")
+def _cross(ox, oy, ax, ay, bx, by):
+    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+
+
+@njit(cache=True, error_model="numpy")
+def hull(points, members, normal, offset):
+    """Convex hull of ``points[members]`` projected on the plane: (K, 3), counter-clockwise.
+
+    The points gathered into coordinate arrays, then :func:`hull_xyz` (through
+    :func:`hulls_xyz`).
+    """
+    n = len(members)
+    X, Y, Z = np.empty(n), np.empty(n), np.empty(n)
+    for t in range(n):
+        i = members[t]
+        X[t], Y[t], Z[t] = points[i, 0], points[i, 1], points[i, 2]
+    normals = np.empty((1, 3))
+    normals[0, 0], normals[0, 1], normals[0, 2] = normal[0], normal[1], normal[2]
+    offsets = np.full(1, offset)
+    bounds = np.zeros(2, np.int64)
+    bounds[1] = n
+    return hulls_xyz(X, Y, Z, bounds, normals, offsets)[0]  # one compiled hull_xyz
+
+
+@njit(cache=True, error_model="numpy")
+def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
+    """Convex hull of the points ``(X, Y, Z)`` projected on the plane: (K, 3), counter-clockwise.
+
+    Same projection and in-plane basis ``(u, v)`` as :func:`base.hull_polygon` (in-plane
+    coordinates as ``p . u``, equal to ``proj(p) . u`` since ``u`` is orthogonal to the
+    normal). The octagon of the extreme points in 8 directions (over all the points: a
+    subsample's octagon is smaller and leaves more points to sort, which costs more than
+    the extra pass) has vertices that are points of the set, so a point strictly
+    inside it is strictly inside the hull and is discarded; the hull of the survivors is the
+    hull of all points. The inside test runs on the contiguous coordinate arrays without
+    loop-carried state (so that it compiles to SIMD code), then the survivors are
+    gathered.
+
+    Args:
+        X, Y, Z: Coordinates of the points [m], (n,) each.
+        normal, offset: The plane ``normal . p = offset`` [m].
+        inside: (n,) bool scratch.
+        U, V: (n,) float scratch: the in-plane coordinates [m], computed once in the
+            octagon pass and read by the inside test and the gather.
+    """
+    n = len(X)
+    nx, ny, nz = normal[0], normal[1], normal[2]
+    if abs(nx) < 0.9:
+        ax, ay, az = 1.0, 0.0, 0.0
+    else:
+        ax, ay, az = 0.0, 1.0, 0.0
+    ux, uy, uz = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax
+    s = np.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / s, uy / s, uz / s
+    vx, vy, vz = ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux
+    # Extreme points in 8 directions, counter-clockwise from +u
+    # (Akl-Toussaint octagon).
+    ou = np.empty(8)
+    ov = np.empty(8)
+    # One running maximum per direction, in registers (first point of ties).
+    b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = -np.inf
+    i0 = i1 = i2 = i3 = i4 = i5 = i6 = i7 = 0
+    for t in range(n):
+        px, py, pz = X[t], Y[t], Z[t]
+        u = px * ux + py * uy + pz * uz
+        v = px * vx + py * vy + pz * vz
+        U[t], V[t] = u, v
+        if u > b0:
+            b0, i0 = u, t
+        if u + v > b1:
+            b1, i1 = u + v, t
+        if v > b2:
+            b2, i2 = v, t
+        if v - u > b3:
+            b3, i3 = v - u, t
+        if -u > b4:
+            b4, i4 = -u, t
+        if -u - v > b5:
+            b5, i5 = -u - v, t
+        if -v > b6:
+            b6, i6 = -v, t
+        if u - v > b7:
+            b7, i7 = u - v, t
+    for k in range(8):
+        t = (i0, i1, i2, i3, i4, i5, i6, i7)[k]
+        ou[k], ov[k] = U[t], V[t]
+    # Edges of the octagon as half-planes A u + B v > C (inside); degenerate edges skipped.
+    A, B, C = np.zeros(8), np.zeros(8), np.full(8, -np.inf)
+    edges = 0
+    scale = 0.0
+    for k in range(8):
+        du, dv = ou[(k + 1) % 8] - ou[k], ov[(k + 1) % 8] - ov[k]
+        scale = max(scale, abs(du) + abs(dv))
+        if du == 0.0 and dv == 0.0:
+            continue
+        A[edges], B[edges], C[edges] = -dv, du, du * ov[k] - dv * ou[k]
+        edges += 1
+    margin = 1e-9 * scale * scale  # [m^2]: keep points within rounding of an edge
+    for k in range(edges):
+        C[k] += margin
+    if edges < 3:  # degenerate octagon: nothing is strictly inside
+        for k in range(8):
+            A[k], B[k], C[k] = 0.0, 0.0, np.inf
+    # Inside test of every point (branch-free over the 8 edges; an unused edge slot is
+    # A = B = 0 > C = -inf): no state carried between iterations, so it vectorizes.
+    a0, a1, a2, a3, a4, a5, a6, a7 = A[0], A[1], A[2], A[3], A[4], A[5], A[6], A[7]
+    b0, b1, b2, b3, b4, b5, b6, b7 = B[0], B[1], B[2], B[3], B[4], B[5], B[6], B[7]
+    c0, c1, c2, c3, c4, c5, c6, c7 = C[0], C[1], C[2], C[3], C[4], C[5], C[6], C[7]
+    for t in range(n):
+        u, v = U[t], V[t]
+        inside[t] = (
+            (a0 * u + b0 * v > c0)
+            & (a1 * u + b1 * v > c1)
+            & (a2 * u + b2 * v > c2)
+            & (a3 * u + b3 * v > c3)
+            & (a4 * u + b4 * v > c4)
+            & (a5 * u + b5 * v > c5)
+            & (a6 * u + b6 * v > c6)
+            & (a7 * u + b7 * v > c7)
+        )
+    # The survivors' projections.
+    nk = 0
+    for t in range(n):
+        nk += np.int64(not inside[t])
+    keep = np.empty(nk, np.int64)
+    uv = np.empty((nk, 2))
+    nk = 0
+    for t in range(n):
+        if not inside[t]:
+            keep[nk] = t
+            uv[nk, 0], uv[nk, 1] = U[t], V[t]
+            nk += 1
+    # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v).
+    order = np.argsort(uv[:nk, 0])
+    for t in range(1, nk):  # ties in u (exact data): insertion sort by v
+        j = t
+        while (
+            j > 0
+            and uv[order[j - 1], 0] == uv[order[j], 0]
+            and uv[order[j - 1], 1] > uv[order[j], 1]
+        ):
+            order[j - 1], order[j] = order[j], order[j - 1]
+            j -= 1
+    chain = np.empty(2 * nk + 1, np.int64)
+    h = 0
+    for t in order:  # lower hull
+        while (
+            h >= 2
+            and _cross(
+                uv[chain[h - 2], 0],
+                uv[chain[h - 2], 1],
+                uv[chain[h - 1], 0],
+                uv[chain[h - 1], 1],
+                uv[t, 0],
+                uv[t, 1],
+            )
+            <= 0.0
+        ):
+            h -= 1
+        chain[h] = t
+        h += 1
+    low = h + 1
+    for t in order[::-1][1:]:  # upper hull
+        while (
+            h >= low
+            and _cross(
+                uv[chain[h - 2], 0],
+                uv[chain[h - 2], 1],
+                uv[chain[h - 1], 0],
+                uv[chain[h - 1], 1],
+                uv[t, 0],
+                uv[t, 1],
+            )
+            <= 0.0
+        ):
+            h -= 1
+        chain[h] = t
+        h += 1
+    h -= 1  # the last point repeats the first
+    if h < 3:  # collinear: the two extremes along u, first of ties (as base.hull_polygon)
+        lo, hi = 0, 0
+        for t in range(nk):
+            if uv[t, 0] < uv[lo, 0]:
+                lo = t
+            if uv[t, 0] > uv[hi, 0]:
+                hi = t
+        chain[0], chain[1] = lo, hi
+        h = 2
+    out = np.empty((h, 3))
+    for t in range(h):
+        i = keep[chain[t]]
+        px, py, pz = X[i], Y[i], Z[i]
+        d = px * nx + py * ny + pz * nz - offset
+        out[t, 0] = px - d * nx
+        out[t, 1] = py - d * ny
+        out[t, 2] = pz - d * nz
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def hulls_xyz(X, Y, Z, bounds, normals, offsets):
+    """:func:`hull_xyz` of every plane (points ``bounds[k]:bounds[k + 1]`` of the coordinate
+    arrays): vertices (P, 3) [m] concatenated, and their bounds."""
+    K = len(bounds) - 1
+    vb = np.zeros(K + 1, np.int64)
+    out = np.empty((len(X) + 2 * K, 3))  # a hull has at most max(n, 2) vertices
+    inside = np.empty(len(X), np.bool_)
+    U, V = np.empty(len(X)), np.empty(len(X))
+    for k in range(K):
+        b0, b1 = bounds[k], bounds[k + 1]
+        poly = hull_xyz(
+            X[b0:b1], Y[b0:b1], Z[b0:b1], normals[k], offsets[k], inside[b0:b1], U[b0:b1], V[b0:b1]
+        )
+        vb[k + 1] = vb[k] + poly.shape[0]
+        out[vb[k] : vb[k + 1]] = poly
+    return out[: vb[K]].copy(), vb
