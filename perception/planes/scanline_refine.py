@@ -344,12 +344,27 @@ def refine_points(
     for p in range(npts):
         where[idx[p]] = p
     gap2 = gap * gap
-    new_k, new_d = lab.copy(), dist.copy()
+    # Candidates: unlabelled points and segment ends after the trim. A labelled point that
+    # is not an end is never visited and never changes, so every pass (Jacobi style: it
+    # reads the labels of the pass before) goes over and writes back only the candidates,
+    # not all points (and copies of all the labels and distances).
+    nc = 0
+    for p in range(npts):
+        nc += np.int64(lab[p] < 0 or is_end[p])
+    cand = np.empty(nc, np.int64)
+    nc = 0
+    for p in range(npts):
+        if lab[p] < 0 or is_end[p]:
+            cand[nc] = p
+            nc += 1
+    new_k, new_d = np.empty(nc, np.int64), np.empty(nc)
     for _ in range(passes):
-        for p in range(npts):
-            if lab[p] >= 0 and not is_end[p]:
-                continue
+        for c in range(nc):
+            p = cand[c]
             bk, bd = lab[p], dist[p]
+            if bk >= 0 and not is_end[p]:  # labelled in an earlier pass: stays
+                new_k[c], new_d[c] = bk, bd
+                continue
             for o in range(4):
                 off = 1 if o == 0 else (-1 if o == 1 else (cols if o == 2 else -cols))
                 qi = idx[p] + off
@@ -371,6 +386,7 @@ def refine_points(
                 )
                 if d <= thr[k] and d < bd:
                     bk, bd = k, d
-            new_k[p], new_d[p] = bk, bd
-        lab[:], dist[:] = new_k, new_d
+            new_k[c], new_d[c] = bk, bd
+        for c in range(nc):
+            lab[cand[c]], dist[cand[c]] = new_k[c], new_d[c]
     return lab
