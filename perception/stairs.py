@@ -122,7 +122,7 @@ def reconstruct(
     for p in planes:
         if len(p.polygon) < 3 or p.rms > cfg.max_plane_rms:
             continue
-        nz = abs(float(p.normal[2]))
+        nz = abs(p.normal.item(2))
         if nz >= cos_h:
             horizontal.append(p)
         elif nz <= sin_v:

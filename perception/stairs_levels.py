@@ -41,8 +41,13 @@ def group_levels(horizontal: list[Plane], cfg: StairConfig) -> list[Level]:
         members = [singles[i] for i in g]
         gaps = gaps_and_extents(members)[0]
         parent = {i: i for i in g}
-        for a, b in np.argwhere(np.triu(gaps <= cfg.merge_gap, 1)).tolist():
-            parent[_find(parent, g[b])] = _find(parent, g[a])
+        # Pairs in row-major order over the upper triangle, in plain Python (a few
+        # hundred at most: numpy's per-call overhead would dominate).
+        close = (gaps <= cfg.merge_gap).tolist()
+        for a, row in enumerate(close):
+            for b in range(a + 1, len(row)):
+                if row[b]:
+                    parent[_find(parent, g[b])] = _find(parent, g[a])
         clusters: dict[int, list[int]] = {}
         for i in g:
             clusters.setdefault(_find(parent, i), []).append(i)
