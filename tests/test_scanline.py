@@ -490,3 +490,129 @@ def test_regrow_leaves_the_lines_of_a_surface_meeting_at_an_edge():
 def test_regrow_angle_validated():
     with pytest.raises(ConfigError, match="regrow_angle"):
         ScanlineConfig(regrow_angle=95.0)
+
+
+def test_valid_points_are_the_finite_ones_in_row_major_order():
+    from perception.planes.scanline_lines import valid_points
+
+    rng = np.random.default_rng(7)
+    rows, cols = 9, 13
+    pts = rng.normal(size=(rows * cols, 3))
+    pts[rng.random(len(pts)) < 0.4] = np.nan
+    pts[5, 1], pts[17, 2], pts[30, 0] = np.inf, -np.inf, np.nan  # one bad coordinate each
+    idx, row, col, x, y, z = valid_points(pts, cols)
+    expected = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    np.testing.assert_array_equal(idx, expected)
+    np.testing.assert_array_equal(row, expected // cols)
+    np.testing.assert_array_equal(col, expected % cols)
+    # Copies of the coordinates: exact (atol 0).
+    np.testing.assert_array_equal(np.c_[x, y, z], pts[expected])
+    assert row.dtype == np.int32 and col.dtype == np.int32 and idx.dtype == np.int64
+    empty = valid_points(np.full((2 * cols, 3), np.nan), cols)
+    assert all(len(a) == 0 for a in empty)
+
+
+def test_plane_arrays_with_labels_in_any_order():
+    from perception.planes.scanline_planes import plane_arrays
+
+    rng = np.random.default_rng(8)
+    n = 500
+    pts = rng.normal(size=(n + 40, 3))
+    idx = np.sort(rng.choice(n + 40, size=n, replace=False))
+    # Runs of equal labels (as scan-line pieces give) followed by interleaved labels.
+    lab = np.r_[np.repeat([2, 0, 2, -1, 1], 60), rng.integers(-1, 4, size=n - 300)]
+    num, min_points = 4, 30
+    members, bounds, centroids, covs, views, labels, X, Y, Z = plane_arrays(
+        pts, np.zeros((0, 3)), idx, lab.astype(np.int64), num, min_points
+    )
+    kept = [k for k in range(num) if (lab == k).sum() >= min_points]
+    assert len(bounds) == len(kept) + 1
+    for j, k in enumerate(kept):
+        inl = idx[lab == k]
+        np.testing.assert_array_equal(members[bounds[j] : bounds[j + 1]], inl)
+        np.testing.assert_array_equal(np.c_[X, Y, Z][bounds[j] : bounds[j + 1]], pts[inl])
+        # Sums in another order than numpy's: equal to 1e-12 m, 1e-12 m^2.
+        np.testing.assert_allclose(centroids[j], pts[inl].mean(axis=0), atol=1e-12)
+        np.testing.assert_allclose(covs[j], np.cov(pts[inl].T, bias=True), atol=1e-12)
+        np.testing.assert_array_equal(labels[inl], j)
+    assert (labels >= 0).sum() == bounds[-1]
+
+
+def _border_reference(
+    x, y, z, idx, col, cols, lab, dist, is_end, normals, offsets, thr, gap, passes
+):
+    """The border growth of refine_points over all points, Jacobi style (plain Python)."""
+    where = {int(i): p for p, i in enumerate(idx)}
+    lab, dist = lab.copy(), dist.copy()
+    for _ in range(passes):
+        new_k, new_d = lab.copy(), dist.copy()
+        for p in range(len(x)):
+            if lab[p] >= 0 and not is_end[p]:
+                continue
+            bk, bd = lab[p], dist[p]
+            for off in (1, -1, cols, -cols):
+                if abs(off) == 1 and not 0 <= col[p] + off < cols:
+                    continue
+                nb = where.get(int(idx[p]) + off, -1)
+                if nb < 0 or lab[nb] < 0 or lab[nb] == bk:
+                    continue
+                k = lab[nb]
+                if (x[p] - x[nb]) ** 2 + (y[p] - y[nb]) ** 2 + (z[p] - z[nb]) ** 2 > gap * gap:
+                    continue
+                d = abs(
+                    x[p] * normals[k, 0] + y[p] * normals[k, 1] + z[p] * normals[k, 2] - offsets[k]
+                )
+                if d <= thr[k] and d < bd:
+                    bk, bd = k, d
+            new_k[p], new_d[p] = bk, bd
+        lab, dist = new_k, new_d
+    return lab
+
+
+def test_border_passes_match_a_reference_over_all_points():
+    from perception.planes.scanline_fit import region_planes
+    from perception.planes.scanline_lines import extract_lines, valid_points
+    from perception.planes.scanline_refine import refine_points, region_moments
+    from perception.planes.scanline_regions import grow, neighbours, seeds
+
+    cloud = nodding_lidar_scan(
+        straight_stairs(3, RISE, GOING, WIDTH), pitches_deg=np.arange(15.0, 55.0, 1.0),
+        fov_deg=120.0, step_deg=0.5, noise_sigma=0.01, rng=np.random.default_rng(9),
+    )  # fmt: skip
+    cfg = ScanlineConfig()
+    cols = cloud.shape[1]
+    idx, row, col, x, y, z = valid_points(np.ascontiguousarray(cloud.points), cols)
+    st, en, m, sigma = extract_lines(
+        x, y, z, row, cfg.gap_distance, cfg.run_length, cfg.split_factor,
+        cfg.min_line_points, cfg.min_line_length, cfg.sigma_floor, cfg.max_split_rounds,
+    )  # fmt: skip
+    src, dst, down_ptr, nbr, ptr = neighbours(st, en, row, col, x, y, z, cfg.row_gap_distance)
+    tri = seeds(m, sigma, src, dst, down_ptr, cfg.seed_factor, cfg.sigma_floor)
+    label, num = grow(
+        m, sigma, nbr, ptr, tri, cfg.grow_factor, cfg.offset_factor, cfg.min_plane_points,
+        cfg.min_plane_lines, cfg.max_grow_iterations,
+    )  # fmt: skip
+    assert num >= 3
+    normals, offsets, _, floored = region_planes(region_moments(m, label, num), cfg.sigma_floor)
+    thr = cfg.trim_factor * floored
+    args = (x, y, z, idx, col, cols, st, en, m, label, num, cfg.trim_factor, cfg.sigma_floor)
+    trimmed = refine_points(*args, cfg.gap_distance, 0)
+    dist = np.full(len(x), np.inf)
+    for p in np.flatnonzero(trimmed >= 0):
+        k = trimmed[p]
+        dist[p] = abs(
+            x[p] * normals[k, 0] + y[p] * normals[k, 1] + z[p] * normals[k, 2] - offsets[k]
+        )
+    is_end = np.zeros(len(x), bool)
+    for i in np.flatnonzero(label >= 0):
+        is_end[st[i]] = is_end[en[i] - 1] = True
+    grown_any = False
+    for passes in (1, 2, 3):
+        mine = refine_points(*args, cfg.gap_distance, passes)
+        ref = _border_reference(
+            x, y, z, idx, col, cols, trimmed, dist, is_end, normals, offsets, thr,
+            cfg.gap_distance, passes,
+        )  # fmt: skip
+        np.testing.assert_array_equal(mine, ref, err_msg=f"{passes} border passes")
+        grown_any |= bool(((mine >= 0) & (trimmed < 0)).any())
+    assert grown_any, "the border passes labelled no point: the test checks nothing"
