@@ -81,30 +81,34 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
     # (Akl-Toussaint octagon).
     ou = np.empty(8)
     ov = np.empty(8)
-    # One running maximum per direction, in registers (first point of ties).
-    b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = -np.inf
+    # One running extreme per direction, in registers (first point of ties): the maxima of
+    # -u, -u - v, -v and u - v are the minima of u, u + v, v and v - u (negation is exact),
+    # so four scores per point, each with a maximum and a minimum.
+    b0 = b1 = b2 = b3 = -np.inf
+    b4 = b5 = b6 = b7 = np.inf
     i0 = i1 = i2 = i3 = i4 = i5 = i6 = i7 = 0
     for t in range(n):
         px, py, pz = X[t], Y[t], Z[t]
         u = px * ux + py * uy + pz * uz
         v = px * vx + py * vy + pz * vz
         U[t], V[t] = u, v
+        w, d = u + v, v - u
         if u > b0:
             b0, i0 = u, t
-        if u + v > b1:
-            b1, i1 = u + v, t
+        if w > b1:
+            b1, i1 = w, t
         if v > b2:
             b2, i2 = v, t
-        if v - u > b3:
-            b3, i3 = v - u, t
-        if -u > b4:
-            b4, i4 = -u, t
-        if -u - v > b5:
-            b5, i5 = -u - v, t
-        if -v > b6:
-            b6, i6 = -v, t
-        if u - v > b7:
-            b7, i7 = u - v, t
+        if d > b3:
+            b3, i3 = d, t
+        if u < b4:
+            b4, i4 = u, t
+        if w < b5:
+            b5, i5 = w, t
+        if v < b6:
+            b6, i6 = v, t
+        if d < b7:
+            b7, i7 = d, t
     for k in range(8):
         t = (i0, i1, i2, i3, i4, i5, i6, i7)[k]
         ou[k], ov[k] = U[t], V[t]
