@@ -17,7 +17,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines
+from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines, within_gap
 
 
 def group_levels(horizontal: list[Plane], cfg: StairConfig) -> list[Level]:
@@ -38,12 +38,10 @@ def group_levels(horizontal: list[Plane], cfg: StairConfig) -> list[Level]:
         if len(g) == 1:
             levels.append(singles[g[0]])
             continue
-        members = [singles[i] for i in g]
-        gaps = gaps_and_extents(members)[0]
+        close = within_gap([singles[i] for i in g], cfg.merge_gap).tolist()
         parent = {i: i for i in g}
         # Pairs in row-major order over the upper triangle, in plain Python (a few
         # hundred at most: numpy's per-call overhead would dominate).
-        close = (gaps <= cfg.merge_gap).tolist()
         for a, row in enumerate(close):
             for b in range(a + 1, len(row)):
                 if row[b]:

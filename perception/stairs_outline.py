@@ -204,6 +204,34 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.maximum(GT, GT.T), narrow, longest
 
 
+def within_gap(levels: list[Level], limit: float) -> np.ndarray:
+    """(L, L) bool: the pairs of :func:`prepare_outlines`-d levels whose gap by
+    :func:`gaps_and_extents` is at most ``limit`` [m], decided as that gap decides.
+
+    The product runs in float32 (half the CPU time of float64 for the floor's 10-20
+    pieces, the largest product of the reconstruction). Its rounding error is below
+    ``13 u S`` with ``u = 2**-24`` and ``S`` the largest vertex coordinate magnitude [m]
+    (conversions, two products, a sum and a difference, each within ``u`` of terms at
+    most ``sqrt(2) S``); when any gap lies within ``1e-5 (1 + S)`` m of ``limit`` (ten
+    times that bound), the float64 gaps decide instead, so the answer is always theirs.
+    """
+    L = len(levels)
+    count = np.array([len(lv.poly) for lv in levels])
+    start = np.zeros(L, dtype=np.intp)
+    np.cumsum(count[:-1], out=start[1:])
+    V = np.concatenate([lv.poly for lv in levels])
+    N = np.concatenate([lv.normals for lv in levels])
+    sup = np.einsum("ij,ij->i", V, N)
+    D = N.astype(np.float32) @ V.astype(np.float32).T
+    D -= sup.astype(np.float32)[:, None]
+    GT = np.maximum.reduceat(np.minimum.reduceat(D, start, axis=1), start, axis=0)
+    gaps = np.maximum(GT, GT.T)
+    margin = 1e-5 * (1.0 + float(np.abs(V).max()))
+    if np.any(np.abs(gaps - limit) <= margin) or not np.all(np.isfinite(gaps)):
+        return gaps_and_extents(levels)[0] <= limit
+    return gaps <= limit
+
+
 def extents_each(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
     """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, one level at a time."""
     narrow, longest = np.empty(len(levels)), np.empty(len(levels))
@@ -219,5 +247,6 @@ __all__ = [
     "convex_hull_xy",
     "extents_each",
     "gaps_and_extents",
+    "within_gap",
     "prepare_outlines",
 ]

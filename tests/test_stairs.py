@@ -468,3 +468,37 @@ def test_winder_with_a_cut_back_edge_keeps_its_walking_line():
     mid = reconstruct(planes)
     off = np.linalg.norm(mid.treads[k].center[:2] - t.center[:2])
     assert 0.005 < off < 0.02, off
+
+
+def test_within_gap_decides_as_float64_gaps():
+    """The float32 pair test of level merging (stairs_outline.within_gap) gives the same
+    pairs as the float64 gaps: random rotated squares a few metres from the origin, and
+    squares exactly at the limit (where it falls back to float64)."""
+    from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines, within_gap
+
+    rng = np.random.default_rng(7)
+
+    def level(center, half, angle, z=0.0):
+        c, s = math.cos(angle), math.sin(angle)
+        sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * half
+        xy = sq @ np.array([[c, s], [-s, c]]) + center
+        pts = sample_polygon(xy, z, 0.05)
+        return Level([make_plane(pts, np.arange(len(pts)))])
+
+    for _ in range(5):
+        levels = [
+            level(rng.uniform(2.0, 4.0, 2), rng.uniform(0.05, 0.3), rng.uniform(0, math.pi))
+            for _ in range(12)
+        ]
+        prepare_outlines(levels)
+        for limit in (0.0, 0.1, 0.3):
+            exact = gaps_and_extents(levels)[0] <= limit
+            np.testing.assert_array_equal(within_gap(levels, limit), exact)
+    # Two axis-aligned squares 0.1 m apart: the gap equals the limit to rounding.
+    pair = [level(np.array([3.0, 1.0]), 0.2, 0.0), level(np.array([3.5, 1.0]), 0.2, 0.0)]
+    prepare_outlines(pair)
+    gap = gaps_and_extents(pair)[0][0, 1]
+    assert abs(gap - 0.1) < 1e-9, gap
+    for limit in (gap, np.nextafter(gap, -1.0), np.nextafter(gap, 1.0)):
+        exact = gaps_and_extents(pair)[0] <= limit
+        np.testing.assert_array_equal(within_gap(pair, limit), exact)
