@@ -51,24 +51,23 @@ def valid_points(points, cols):
     Returns:
         (idx, row, col, x, y, z): cloud index (int64, ascending), image row and column
         (int32) of each valid point and its coordinates [m] (to be centred by the caller,
-        with numpy's pairwise mean so that splits tie-break exactly as before); views of
-        buffers sized for all the points.
+        with numpy's pairwise mean so that splits tie-break exactly as before).
     """
     n = points.shape[0]
-    cap = (n // cols) * cols
-    # One pass, branch-free compaction: every point is written at slot j, which advances
-    # only past a valid one, into buffers for all points (returned as views of their first
-    # j slots); about a tenth less CPU than counting first for exact allocations.
-    idx, row, col = np.empty(cap, np.int64), np.empty(cap, np.int32), np.empty(cap, np.int32)
-    x, y, z = np.empty(cap), np.empty(cap), np.empty(cap)
+    k = 0
+    for i in range(n):  # count first: exact allocations
+        k += np.int64(_finite(points[i, 0], points[i, 1], points[i, 2]))
+    idx, row, col = np.empty(k, np.int64), np.empty(k, np.int32), np.empty(k, np.int32)
+    x, y, z = np.empty(k), np.empty(k), np.empty(k)
     j = 0
     for r in range(n // cols):
         for c in range(cols):
             i = r * cols + c
             px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-            idx[j], row[j], col[j], x[j], y[j], z[j] = i, r, c, px, py, pz
-            j += np.int64(_finite(px, py, pz))
-    return idx[:j], row[:j], col[:j], x[:j], y[:j], z[:j]
+            if _finite(px, py, pz):
+                idx[j], row[j], col[j], x[j], y[j], z[j] = i, r, c, px, py, pz
+                j += 1
+    return idx, row, col, x, y, z
 
 
 @njit(cache=True, error_model="numpy")

@@ -344,27 +344,12 @@ def refine_points(
     for p in range(npts):
         where[idx[p]] = p
     gap2 = gap * gap
-    # Candidates: unlabelled points and segment ends after the trim. A labelled point that
-    # is not an end is never visited and never changes, so every pass (Jacobi style: it
-    # reads the labels of the pass before) goes over and writes back only the candidates,
-    # not all points (and copies of all the labels and distances).
-    nc = 0
-    for p in range(npts):
-        nc += np.int64(lab[p] < 0 or is_end[p])
-    cand = np.empty(nc, np.int64)
-    nc = 0
-    for p in range(npts):
-        if lab[p] < 0 or is_end[p]:
-            cand[nc] = p
-            nc += 1
-    new_k, new_d = np.empty(nc, np.int64), np.empty(nc)
+    new_k, new_d = lab.copy(), dist.copy()
     for _ in range(passes):
-        for c in range(nc):
-            p = cand[c]
-            bk, bd = lab[p], dist[p]
-            if bk >= 0 and not is_end[p]:  # labelled in an earlier pass: stays
-                new_k[c], new_d[c] = bk, bd
+        for p in range(npts):
+            if lab[p] >= 0 and not is_end[p]:
                 continue
+            bk, bd = lab[p], dist[p]
             for o in range(4):
                 off = 1 if o == 0 else (-1 if o == 1 else (cols if o == 2 else -cols))
                 qi = idx[p] + off
@@ -386,7 +371,6 @@ def refine_points(
                 )
                 if d <= thr[k] and d < bd:
                     bk, bd = k, d
-            new_k[c], new_d[c] = bk, bd
-        for c in range(nc):
-            lab[cand[c]], dist[cand[c]] = new_k[c], new_d[c]
+            new_k[p], new_d[p] = bk, bd
+        lab[:], dist[:] = new_k, new_d
     return lab
