@@ -222,12 +222,19 @@ def within_gap(levels: list[Level], limit: float) -> np.ndarray:
     V = np.concatenate([lv.poly for lv in levels])
     N = np.concatenate([lv.normals for lv in levels])
     sup = np.einsum("ij,ij->i", V, N)
-    D = N.astype(np.float32) @ V.astype(np.float32).T
-    D -= sup.astype(np.float32)[:, None]
-    GT = np.maximum.reduceat(np.minimum.reduceat(D, start, axis=1), start, axis=0)
-    gaps = np.maximum(GT, GT.T)
+    # Vertices slab by slab: slab k holds every level's k-th vertex (its last one again
+    # past its end, which leaves minima unchanged), so the minimum over each level's
+    # vertices is an elementwise minimum across slabs (numpy's segmented reductions cost
+    # ~25 ns a segment here, a fifth of this function with reduceat).
+    vmax = int(count.max())
+    slabs = start + np.minimum(np.arange(vmax)[:, None], count - 1)  # (vmax, L)
+    D = V.astype(np.float32)[slabs.ravel()] @ N.astype(np.float32).T
+    low = D.reshape(vmax, L, len(V)).min(axis=0)  # (L, E): level b's lowest along normal e
+    low -= sup.astype(np.float32)  # after the minimum: rounding is monotone, same values
+    G = np.maximum.reduceat(low, start, axis=1)  # G[b, a]: separation of b from a's edges
+    gaps = np.maximum(G, G.T)
     margin = 1e-5 * (1.0 + float(np.abs(V).max()))
-    if np.any(np.abs(gaps - limit) <= margin) or not np.all(np.isfinite(gaps)):
+    if not (np.abs(gaps - limit) > margin).all():  # also when a gap is NaN
         return gaps_and_extents(levels)[0] <= limit
     return gaps <= limit
 
