@@ -194,14 +194,15 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     V = np.concatenate([lv.poly for lv in levels])
     N = np.concatenate([lv.normals for lv in levels])
     sup = np.einsum("ij,ij->i", V, N)
-    # Edge-major (E, V) so that both reductions run along contiguous memory.
-    D = N @ V.T
-    D -= sup[:, None]
-    MT = np.minimum.reduceat(D, start, axis=1)  # (E, L): min outside distance
-    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
-    own = -MT[np.arange(len(V)), np.repeat(np.arange(L), count)]  # widths across own edges
+    # Vertex slabs as in within_gap: minima across slabs, the support subtracted after.
+    vmax = int(count.max())
+    slabs = start + np.minimum(np.arange(vmax)[:, None], count - 1)  # (vmax, L)
+    low = (V[slabs.ravel()] @ N.T).reshape(vmax, L, len(V)).min(axis=0)  # (L, E)
+    low -= sup  # low[b, e]: separation of level b from edge e's line
+    G = np.maximum.reduceat(low, start, axis=1)  # G[b, a]: separation of b from a's edges
+    own = -low[np.repeat(np.arange(L), count), np.arange(len(V))]  # widths across own edges
     narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
-    return np.maximum(GT, GT.T), narrow, longest
+    return np.maximum(G, G.T), narrow, longest
 
 
 def within_gap(levels: list[Level], limit: float) -> np.ndarray:
