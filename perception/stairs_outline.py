@@ -56,7 +56,7 @@ def _cross(o, a, b) -> float:
 class Level:
     """One candidate tread: same-height, touching horizontal planes merged.
 
-    The edge arrays (``edges``, ``lengths``, ``normals``) are filled, for all levels at
+    The edge arrays (``lengths``, ``normals``) are filled, for all levels at
     once, by :func:`prepare_outlines`. The outline of merged planes (their convex hull)
     is computed on first use: the floor and levels below it never need one.
     """
@@ -69,7 +69,6 @@ class Level:
         "normal",
         "offset",
         "weight",
-        "edges",
         "lengths",
         "normals",
         "_list",
@@ -97,7 +96,7 @@ class Level:
         self.weight = weight
         self.z = point[2]
         self.cxy = (point[0], point[1])
-        self.normals = self.edges = self.lengths = None
+        self.normals = self.lengths = None
         self._list = self._edge_lists = None
 
     @property
@@ -112,7 +111,7 @@ class Level:
     @poly.setter
     def poly(self, value: np.ndarray) -> None:
         self._poly, self._list, self._edge_lists = value, None, None
-        self.normals = self.edges = self.lengths = None
+        self.normals = self.lengths = None
 
     def poly_list(self) -> list:
         """The outline as a list of [x, y] (cached)."""
@@ -140,7 +139,7 @@ class Level:
 
 def prepare_outlines(levels: list[Level]) -> None:
     """Orient every outline counter-clockwise, drop repeated vertices, and store each
-    level's edges, their lengths and unit outward normals (batched over all levels; levels
+    level's edge lengths and unit outward normals (batched over all levels; levels
     already prepared are skipped)."""
     levels = [lv for lv in levels if lv.normals is None]
     if not levels:
@@ -171,7 +170,7 @@ def prepare_outlines(levels: list[Level]) -> None:
     for k, lv in enumerate(levels):
         if not redo[k]:
             lo, hi = bounds[k], bounds[k + 1]
-            lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
+            lv.lengths, lv.normals = length[lo:hi], N[lo:hi]
             lv._edge_lists = None
     if any(redo):
         prepare_outlines([lv for lv, r in zip(levels, redo, strict=True) if r])
