@@ -28,12 +28,7 @@ import math
 
 import numpy as np
 
-from models.geometry import Tread
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+from models.geometry import Tread, polygon_area, wrap_angle  # re-exported (fusion)
 
 
 def pair_offsets(lower: Tread, upper: Tread) -> tuple[float, float]:
@@ -70,12 +65,6 @@ def centre_fits(lower: Tread, upper: Tread, going: float, tolerance: float) -> b
     return abs(along - going) <= tolerance and abs(across) <= across_allowance(
         lower, upper, tolerance
     )
-
-
-def polygon_area(poly: np.ndarray) -> float:
-    """Area of an xy polygon (K, >= 2) [m^2] (shoelace formula)."""
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
 
 
 def clip_convex(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:

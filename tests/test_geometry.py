@@ -58,7 +58,8 @@ def test_polygon_area_and_orientation_match_the_folded_copies():
     for poly in _random_polygons(rng, 300):
         s = _shoelace_sum(poly)
         assert polygon_signed_area(poly) == 0.5 * s  # bit-identical
-        assert polygon_area(poly) == tread_pairs.polygon_area(poly)  # bit-identical
+        assert polygon_area(poly) == 0.5 * abs(s)  # tread_pairs' former formula, bit-identical
+        assert tread_pairs.polygon_area is polygon_area  # fusion's import is the one helper
         # staircase._ccw: kept when the area is > 0, else reversed (never 0 here)
         np.testing.assert_array_equal(counter_clockwise(poly), poly if s > 0 else poly[::-1])
         assert polygon_signed_area(counter_clockwise(poly)) > 0
