@@ -15,6 +15,7 @@ Conventions: edge lines are ``n . q = c`` in xy with unit ``n`` [m].
 from __future__ import annotations
 
 import math
+from itertools import compress
 
 import numpy as np
 
@@ -155,10 +156,12 @@ def hull_line(
         return None
     merge = math.cos(math.radians(cfg.edge_merge_deg))
     nc = [normals[i] for i in cand]
-    similar = [[a[0] * b[0] + a[1] * b[1] >= merge for b in nc] for a in nc]
-    scores = [sum(length[j] for j, s in zip(cand, row, strict=True) if s) for row in similar]
+    similar = [[ax * bx + ay * by >= merge for bx, by in nc] for ax, ay in nc]
+    # compress + sum: the same left-to-right sums as a generator, at C speed.
+    cand_length = [length[j] for j in cand]
+    scores = [sum(compress(cand_length, row)) for row in similar]
     best = scores.index(max(scores))
-    members = [j for j, s in zip(cand, similar[best], strict=True) if s]
+    members = list(compress(cand, similar[best]))
     nx = sum(length[j] * normals[j][0] for j in members)
     ny = sum(length[j] * normals[j][1] for j in members)
     h = math.hypot(nx, ny)
