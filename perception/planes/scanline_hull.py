@@ -232,12 +232,19 @@ def hulls_xyz(X, Y, Z, bounds, normals, offsets):
     K = len(bounds) - 1
     vb = np.zeros(K + 1, np.int64)
     out = np.empty((len(X) + 2 * K, 3))  # a hull has at most max(n, 2) vertices
-    inside = np.empty(len(X), np.bool_)
-    U, V = np.empty(len(X)), np.empty(len(X))
+    # Scratch for the largest plane, reused by all: small enough to stay in the allocator's
+    # heap (scratch for all the points, 2 x 8 bytes each, was mapped afresh per call: about
+    # 130 page faults, 0.17 ms of system CPU per bench sweep).
+    largest = 0
+    for k in range(K):
+        largest = max(largest, bounds[k + 1] - bounds[k])
+    inside = np.empty(largest, np.bool_)
+    U, V = np.empty(largest), np.empty(largest)
     for k in range(K):
         b0, b1 = bounds[k], bounds[k + 1]
+        n = b1 - b0
         poly = hull_xyz(
-            X[b0:b1], Y[b0:b1], Z[b0:b1], normals[k], offsets[k], inside[b0:b1], U[b0:b1], V[b0:b1]
+            X[b0:b1], Y[b0:b1], Z[b0:b1], normals[k], offsets[k], inside[:n], U[:n], V[:n]
         )
         vb[k + 1] = vb[k] + poly.shape[0]
         out[vb[k] : vb[k + 1]] = poly
