@@ -112,15 +112,14 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     w = [levels[i].weight for i in cand]
     best = [(1, w[j]) for j in range(n)]
     prev = [-1] * n
+    lo_rise, hi_rise = cfg.min_rise, cfg.max_rise
+    lo_gap, hi_gap = -cfg.max_tread_overlap, cfg.max_tread_gap
     for j in range(n):
         for i in range(j):
-            dz = z[j] - z[i]
+            if not lo_rise <= z[j] - z[i] <= hi_rise:
+                continue
             score = (best[i][0] + 1, best[i][1] + w[j])
-            if (
-                cfg.min_rise <= dz <= cfg.max_rise
-                and score > best[j]
-                and -cfg.max_tread_overlap <= gaps_l[i][j] <= cfg.max_tread_gap
-            ):
+            if score > best[j] and lo_gap <= gaps_l[i][j] <= hi_gap:
                 best[j], prev[j] = score, i
     j = max(range(n), key=lambda k: best[k])
     chain = []
