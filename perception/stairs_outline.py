@@ -4,9 +4,12 @@ Helpers of :mod:`perception.stairs` (Oßwald et al. 2011, Sec. VI-B, stages 2 an
 horizontal planes of one height level and the convex hulls that bound their edges). A
 :class:`Level` is one candidate tread; :func:`prepare_outlines` stores its outline's
 edges, and :func:`gaps_and_extents` measures, batched over all levels, how far outlines
-are apart (separating axes) and how deep and wide each one is.
+are apart (separating axes) and how deep and wide each one is; :func:`within_gap` decides
+which pieces of one height touch (float32, with a float64 fallback near the limit).
 
-Conventions: world z up; outlines are convex, counter-clockwise seen from above, in xy [m].
+Conventions: world z up; outlines are counter-clockwise seen from above, in xy [m]; a
+single plane's outline need not be convex (the lidar scan-line hulls of the closed-loop
+scans turn back by up to 0.5 rad at some vertices), so the gaps take every vertex.
 """
 
 from __future__ import annotations
