@@ -46,8 +46,9 @@ lists in CSR form), one module per concept: :mod:`~perception.planes.scanline_fi
 (step 1), :mod:`~perception.planes.scanline_regions` (steps 2-3),
 :mod:`~perception.planes.scanline_refine` (step 4) and
 :mod:`~perception.planes.scanline_planes` (the :class:`Plane` objects: fits and convex
-hulls as :func:`perception.planes.base.make_plane` computes them) and
-:mod:`~perception.planes.scanline_sort` (the one stable sort the kernels share).
+hulls as :func:`perception.planes.base.make_plane` computes them, the hulls in
+:mod:`~perception.planes.scanline_hull`) and :mod:`~perception.planes.scanline_sort` (the
+one stable sort the kernels share).
 :mod:`~perception.planes.scanline_bench` times it. The first call of a process loads the
 compiled kernels from numba's cache (about 1 s), or compiles them when there is none
 (35-45 s of CPU once per checkout on the shared 2-core machine).
