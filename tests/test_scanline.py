@@ -444,7 +444,7 @@ def test_regrow_takes_lines_of_a_tilted_smaller_region():
     ptr = np.array([0, 1, 3, 5, 7, 9, 11, 12])
     st = np.arange(7) * 25
     en = st + 20  # no two pieces touch
-    new, num = scanline_refine.regrow(m, sigma, label, 2, nbr, ptr, st, en, 2.5, 1.0, 0.34)
+    new, num = scanline_refine.regrow(m, sigma, label, 2, nbr, ptr, st, en, 2.5, 1.0)
     np.testing.assert_array_equal(new, [0, 0, 0, 0, 0, 0, -1])
     assert num == 1
 
@@ -462,36 +462,6 @@ def test_merge_chains_over_rounds():
     new, num = scanline_refine.merge(m, label, 4, src, dst, st, st + 20, 1.5, 1e-4)
     np.testing.assert_array_equal(new, np.zeros(8, np.int64))
     assert num == 1
-
-
-def test_regrow_leaves_the_lines_of_a_surface_meeting_at_an_edge():
-    """A riser's foot line lies on the tread plane, but the riser (at 90 deg to the tread)
-    keeps it unless the angle limit is off (cos_max_angle = 0)."""
-    from perception.planes import scanline_refine
-
-    x = np.linspace(0.0, 1.0, 20)
-    tread = [np.c_[x, np.full(20, 0.05 * r), np.zeros(20)] for r in range(4)]
-    riser = [np.c_[x, np.full(20, 0.2), np.full(20, h)] for h in (0.0, 0.05, 0.1)]
-    m = np.array([_line_moments(p) for p in tread + riser])
-    sigma = np.full(len(m), 1e-4)  # noise-free lines: sigmas at the floor [m]
-    label = np.array([0, 0, 0, 0, 1, 1, 1])
-    nbr = np.array([1, 0, 2, 1, 3, 2, 4, 3, 5, 4, 6, 5])  # rows 0 - 1 - ... - 6
-    ptr = np.array([0, 1, 3, 5, 7, 9, 11, 12])
-    st = np.arange(7) * 25
-    args = (m, sigma, label, 2, nbr, ptr, st, st + 20, 2.5, 1.0)
-    kept, num = scanline_refine.regrow(*args, np.cos(np.radians(70.0)))
-    np.testing.assert_array_equal(kept, [0, 0, 0, 0, 1, 1, 1])
-    assert num == 2
-    taken, num = scanline_refine.regrow(*args, 0.0)
-    np.testing.assert_array_equal(taken, [0, 0, 0, 0, 0, -1, -1])
-    assert num == 1
-
-
-def test_regrow_angle_validated():
-    with pytest.raises(ConfigError, match="regrow_angle"):
-        ScanlineConfig(regrow_angle=95.0)
-
-
 def test_valid_points_are_the_finite_ones_in_row_major_order():
     from perception.planes.scanline_lines import valid_points
 

@@ -110,9 +110,6 @@ class ScanlineConfig:
     border_passes: int = 1
     """Passes of border growth: each lets planes take one more ring of image neighbours
     that lie within the trim distance (ours)."""
-    regrow_angle: float = 70.0
-    """Refinement: a region regrowing over the lines of another takes them only when the two
-    planes are at most this far apart [deg] (ours; tread and riser meet at about 90)."""
     min_plane_points: int = 30
     """Discard planes with fewer points (ours)."""
     min_plane_lines: int = 4
@@ -133,8 +130,6 @@ class ScanlineConfig:
             "sigma_floor",
         )
         positive += ("offset_factor", "merge_factor", "trim_factor")
-        if not 0.0 <= self.regrow_angle <= 90.0:
-            raise ConfigError("scanline.regrow_angle", self.regrow_angle, "an angle in [0, 90] deg")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in positive and not value > 0:
@@ -225,10 +220,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.min_plane_lines,
         cfg.max_grow_iterations,
     )
-    cos_angle = float(np.cos(np.radians(cfg.regrow_angle)))
-    label, num = regrow(
-        m, sigma, label, num, nbr, ptr, st, en, cfg.grow_factor, cfg.offset_factor, cos_angle
-    )
+    label, num = regrow(m, sigma, label, num, nbr, ptr, st, en, cfg.grow_factor, cfg.offset_factor)
     label, num = merge(m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor)
     label, num = reassign(m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor)
     t2 = time.perf_counter()

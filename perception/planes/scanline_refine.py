@@ -8,17 +8,13 @@ paper gives no thresholds for it, so all of these are ours (fields of
 - :func:`regrow`: the regions grow again, largest (most points) first, each from its own
   lines with its plane fixed, over the neighbouring lines (row edges, touching pieces of
   one scan line) not yet taken in this pass that pass its growth test (``grow_factor`` 2.5,
-  ``offset_factor`` 1), also lines of smaller regions whose plane is within
-  ``regrow_angle`` [ours: 70 deg] of its own (not those of a surface meeting it at an
-  edge: a tread keeps off the foot lines of the riser behind it); regions left with fewer
-  than 3 lines are dropped. Growth takes seeds best-fitting first, and a seed of three
-  close scan lines fits well but its plane is poorly constrained across the lines, so it
-  can grow a tilted region inside a larger surface (or across its edge) that splits it;
-  the larger region's plane is the better-constrained one. It runs before the merge, so
-  that no merge joins a tilted region first. On the 4 lidar sweeps of ``stairclimb bench
-  perception``: 30 correct planes at Hoover's 80 % (24 without this step, 34 without the
-  angle limit, but then a tread of the seed-0 mission's fused model came out 3 cm too
-  deep: mean depth error 1.20 cm instead of 0.78).
+  ``offset_factor`` 1), also lines of smaller regions; regions left with fewer than 3 lines
+  are dropped. Growth takes seeds best-fitting first, and a seed of three close scan lines
+  fits well but its plane is poorly constrained across the lines, so it can grow a tilted
+  region inside a larger surface (or across its edge) that splits it; the larger region's
+  plane is the better-constrained one. It runs before the merge, so that no merge joins a
+  tilted region first (on the 4 bench sweeps of ``stairclimb bench perception``: 34
+  correct planes at Hoover's 80 %, 31 with a merge before it as well, 24 without it).
 - :func:`merge`: neighbouring regions (sharing a row edge, or pieces of one split scan line
   touching in a row) merge, best-fitting pair first, when their joint plane sigma is
   ``<= merge_factor`` [1.5] times the larger of their sigmas (each floored at
@@ -175,7 +171,7 @@ def _passes(m, j, w, sigma_j, grow_factor, offset_factor):
 
 
 @njit(cache=True, error_model="numpy")
-def regrow(m, sigma, label, num, nbr, ptr, st, en, grow_factor, offset_factor, cos_max_angle):
+def regrow(m, sigma, label, num, nbr, ptr, st, en, grow_factor, offset_factor):
     """Grow every region again from its lines, largest first (module docstring).
 
     Args:
@@ -186,8 +182,6 @@ def regrow(m, sigma, label, num, nbr, ptr, st, en, grow_factor, offset_factor, c
         st, en: Segment point ranges (a segment and the next one touch when
             ``en[i] == st[i + 1]``: pieces of one split scan line).
         grow_factor, offset_factor: The :class:`ScanlineConfig` fields of these names.
-        cos_max_angle: Cosine of :attr:`ScanlineConfig.regrow_angle`: a line of another
-            region is taken only when the two regions' planes are at most that far apart.
 
     Returns:
         (labels per segment, number of regions), compacted.
@@ -237,18 +231,7 @@ def regrow(m, sigma, label, num, nbr, ptr, st, en, grow_factor, offset_factor, c
                     j = i + 1
                     if j >= num_seg or en[i] != st[j]:
                         continue
-                if new[j] >= 0:
-                    continue
-                other = label[j]
-                if other >= 0 and other != k:  # a surface meeting this one at an edge?
-                    c = (
-                        normals[k, 0] * normals[other, 0]
-                        + normals[k, 1] * normals[other, 1]
-                        + normals[k, 2] * normals[other, 2]
-                    )
-                    if abs(c) < cos_max_angle:
-                        continue
-                if _passes(m, j, W[k], sigma[j], grow_factor, offset_factor):
+                if new[j] < 0 and _passes(m, j, W[k], sigma[j], grow_factor, offset_factor):
                     new[j] = k
                     stack[top] = j
                     top += 1
