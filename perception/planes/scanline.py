@@ -25,12 +25,12 @@ approaches for humanoids", Sec. IV:
    until the region is stable. Seeds that do not grow past 3 lines are kept last, only if
    no larger region took their lines (three parallel scan lines fit a plane even across an
    edge).
-4. Refinement (ours, thresholds in :class:`ScanlineConfig`): the regions grow again,
-   largest first, each with its plane fixed, also over lines of smaller regions (a seed of
-   three close scan lines can grow a tilted region that splits a larger surface);
-   co-planar neighbouring planes (neighbours by a row edge, or pieces of one split scan
-   line) are merged (joint sigma <= 1.5 * the larger of the regions' sigmas); each line
-   moves to the passing neighbouring plane that fits it best; points
+4. Refinement (ours, thresholds in :class:`ScanlineConfig`): co-planar neighbouring planes
+   (neighbours by a row edge, or pieces of one split scan line) are merged (joint sigma
+   <= 1.5 * the larger of the grown regions' sigmas); the regions grow again, largest
+   first, each with its plane fixed, also over lines of smaller regions (a seed of three
+   close scan lines can grow a tilted region that splits a larger surface), then merge
+   again; each line moves to the passing neighbouring plane that fits it best; points
    farther than 3 plane sigmas are trimmed; unlabelled points and segment ends join an
    image neighbour's plane when within that distance and nearer than to their own plane.
 
@@ -220,6 +220,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.min_plane_lines,
         cfg.max_grow_iterations,
     )
+    label, num = merge(m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor)
     label, num = regrow(m, sigma, label, num, nbr, ptr, st, en, cfg.grow_factor, cfg.offset_factor)
     label, num = merge(m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor)
     label, num = reassign(m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor)

@@ -5,21 +5,19 @@ and points to better-fitting neighbours, merges co-planar planes and trims the b
 paper gives no thresholds for it, so all of these are ours (fields of
 :class:`perception.planes.scanline.ScanlineConfig`):
 
-- :func:`regrow`: the regions grow again, largest (most points) first, each from its own
-  lines with its plane fixed, over the neighbouring lines (row edges, touching pieces of
-  one scan line) not yet taken in this pass that pass its growth test (``grow_factor`` 2.5,
-  ``offset_factor`` 1), also lines of smaller regions; regions left with fewer than 3 lines
-  are dropped. Growth takes seeds best-fitting first, and a seed of three close scan lines
-  fits well but its plane is poorly constrained across the lines, so it can grow a tilted
-  region inside a larger surface (or across its edge) that splits it; the larger region's
-  plane is the better-constrained one. It runs before the merge, so that no merge joins a
-  tilted region first (on the 4 bench sweeps of ``stairclimb bench perception``: 34
-  correct planes at Hoover's 80 %, 31 with a merge before it as well, 24 without it).
 - :func:`merge`: neighbouring regions (sharing a row edge, or pieces of one split scan line
   touching in a row) merge, best-fitting pair first, when their joint plane sigma is
   ``<= merge_factor`` [1.5] times the larger of their sigmas (each floored at
   ``sigma_floor``, 0.1 mm); a merged region keeps the larger sigma, so merges do not
   compound.
+- :func:`regrow`: the regions grow again, largest (most points) first, each from its own
+  lines with its plane fixed, over the neighbouring lines (row edges, touching pieces of
+  one scan line) not yet taken in this pass that pass its growth test (``grow_factor`` 2.5,
+  ``offset_factor`` 1), also lines of smaller regions; regions left with fewer than 3 lines
+  are dropped, and the merge runs again. Growth takes seeds best-fitting first, and a seed
+  of three close scan lines fits well but its plane is poorly constrained across the lines,
+  so it can grow a tilted region inside a larger surface (or across its edge) that splits
+  it; the larger region's plane is the better-constrained one.
 - :func:`reassign`: each line next to (or in) a region moves to the passing plane (growth
   test of :mod:`perception.planes.scanline_regions`: ``grow_factor`` 2.5, ``offset_factor``
   1) that fits it best; regions left with fewer than 3 lines are dropped.
