@@ -27,12 +27,10 @@ approaches for humanoids", Sec. IV:
    edge).
 4. Refinement (ours, thresholds in :class:`ScanlineConfig`): co-planar neighbouring planes
    (neighbours by a row edge, or pieces of one split scan line) are merged (joint sigma
-   <= 1.5 * the larger of the grown regions' sigmas); the regions grow again, largest
-   first, each with its plane fixed, also over lines of smaller regions (a seed of three
-   close scan lines can grow a tilted region that splits a larger surface), then merge
-   again; each line moves to the passing neighbouring plane that fits it best; points
-   farther than 3 plane sigmas are trimmed; unlabelled points and segment ends join an
-   image neighbour's plane when within that distance and nearer than to their own plane.
+   <= 1.5 * the larger of the grown regions' sigmas); each line moves to the passing
+   neighbouring plane that fits it best; points farther than 3 plane sigmas are trimmed;
+   unlabelled points and segment ends join an image neighbour's plane when within that
+   distance and nearer than to their own plane.
 
 Mostly line segments are touched, not points: each segment keeps its moment sums
 (count, sum of points, sum of outer products), so a plane fit of any union of segments is
@@ -66,7 +64,7 @@ from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
 from perception.planes.scanline_lines import extract_lines, valid_points
 from perception.planes.scanline_planes import build_planes
-from perception.planes.scanline_refine import merge, reassign, refine_points, regrow
+from perception.planes.scanline_refine import merge, reassign, refine_points
 from perception.planes.scanline_regions import grow, neighbours, seeds
 
 
@@ -220,8 +218,6 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.min_plane_lines,
         cfg.max_grow_iterations,
     )
-    label, num = merge(m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor)
-    label, num = regrow(m, sigma, label, num, nbr, ptr, st, en, cfg.grow_factor, cfg.offset_factor)
     label, num = merge(m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor)
     label, num = reassign(m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor)
     t2 = time.perf_counter()

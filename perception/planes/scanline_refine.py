@@ -10,14 +10,6 @@ paper gives no thresholds for it, so all of these are ours (fields of
   ``<= merge_factor`` [1.5] times the larger of their sigmas (each floored at
   ``sigma_floor``, 0.1 mm); a merged region keeps the larger sigma, so merges do not
   compound.
-- :func:`regrow`: the regions grow again, largest (most points) first, each from its own
-  lines with its plane fixed, over the neighbouring lines (row edges, touching pieces of
-  one scan line) not yet taken in this pass that pass its growth test (``grow_factor`` 2.5,
-  ``offset_factor`` 1), also lines of smaller regions; regions left with fewer than 3 lines
-  are dropped, and the merge runs again. Growth takes seeds best-fitting first, and a seed
-  of three close scan lines fits well but its plane is poorly constrained across the lines,
-  so it can grow a tilted region inside a larger surface (or across its edge) that splits
-  it; the larger region's plane is the better-constrained one.
 - :func:`reassign`: each line next to (or in) a region moves to the passing plane (growth
   test of :mod:`perception.planes.scanline_regions`: ``grow_factor`` 2.5, ``offset_factor``
   1) that fits it best; regions left with fewer than 3 lines are dropped.
@@ -160,96 +152,6 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
 
 
 @njit(cache=True, error_model="numpy")
-def _passes(m, j, w, sigma_j, grow_factor, offset_factor):
-    """Whether line ``j`` passes the growth test against the plane of weights ``w``."""
-    q, s = distance_sums(m, j, w)
-    n = m[j, 0]
-    lim = grow_factor * sigma_j
-    return q <= lim * lim * n and abs(s) <= offset_factor * sigma_j * n
-
-
-@njit(cache=True, error_model="numpy")
-def regrow(m, sigma, label, num, nbr, ptr, st, en, grow_factor, offset_factor):
-    """Grow every region again from its lines, largest first (module docstring).
-
-    Args:
-        m, sigma: Segment moments (S, 10) and sigmas (floored) [m].
-        label, num: Region label per segment (-1: none) and number of regions.
-        nbr, ptr: Row neighbours of the segments (CSR, from
-            :func:`perception.planes.scanline_regions.neighbours`).
-        st, en: Segment point ranges (a segment and the next one touch when
-            ``en[i] == st[i + 1]``: pieces of one split scan line).
-        grow_factor, offset_factor: The :class:`ScanlineConfig` fields of these names.
-
-    Returns:
-        (labels per segment, number of regions), compacted.
-    """
-    if num == 0:
-        return label.copy(), num
-    R = region_moments(m, label, num)
-    normals, offsets, _, _ = region_planes(R, 0.0)
-    W = np.empty((num, 2, 10))
-    for k in range(num):
-        plane_weights(normals[k, 0], normals[k, 1], normals[k, 2], offsets[k], W[k])
-    num_seg = m.shape[0]
-    # The lines of each region (CSR, ascending).
-    first = np.zeros(num + 1, np.int64)
-    for i in range(num_seg):
-        if label[i] >= 0:
-            first[label[i] + 1] += 1
-    for k in range(num):
-        first[k + 1] += first[k]
-    fill = first[:-1].copy()
-    lines = np.empty(first[num], np.int64)
-    for i in range(num_seg):
-        if label[i] >= 0:
-            lines[fill[label[i]]] = i
-            fill[label[i]] += 1
-    new = np.full(num_seg, -1, np.int64)
-    stack = np.empty(num_seg, np.int64)
-    for k in argsort(-R[:, 0]):  # most points first, ties by label
-        top = 0
-        for t in range(first[k], first[k + 1]):
-            i = lines[t]
-            if new[i] < 0:
-                new[i] = k
-                stack[top] = i
-                top += 1
-        while top > 0:
-            top -= 1
-            i = stack[top]
-            for q in range(ptr[i], ptr[i + 1] + 2):
-                if q < ptr[i + 1]:
-                    j = nbr[q]
-                elif q == ptr[i + 1]:  # the touching piece before ...
-                    j = i - 1
-                    if j < 0 or en[j] != st[i]:
-                        continue
-                else:  # ... and after
-                    j = i + 1
-                    if j >= num_seg or en[i] != st[j]:
-                        continue
-                if new[j] < 0 and _passes(m, j, W[k], sigma[j], grow_factor, offset_factor):
-                    new[j] = k
-                    stack[top] = j
-                    top += 1
-    _drop_small(new, num)
-    return compact(new)
-
-
-@njit(cache=True, error_model="numpy")
-def _drop_small(label, num):
-    """Unlabel (in place) the lines of regions with fewer than 3 lines."""
-    lines = np.zeros(num, np.int64)
-    for k in label:
-        if k >= 0:
-            lines[k] += 1
-    for i in range(len(label)):
-        if label[i] >= 0 and lines[label[i]] < 3:
-            label[i] = -1
-
-
-@njit(cache=True, error_model="numpy")
 def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor):
     """Move each line next to (or in) a region to the passing plane that fits it best.
 
@@ -286,7 +188,13 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor):
         lim = grow_factor * sigma[i]
         if q <= lim * lim * n and abs(s) <= offset_factor * sigma[i] * n and q < best[i]:
             best[i], new[i] = q, k
-    _drop_small(new, num)
+    lines = np.zeros(num, np.int64)
+    for i in range(num_seg):
+        if new[i] >= 0:
+            lines[new[i]] += 1
+    for i in range(num_seg):
+        if new[i] >= 0 and lines[new[i]] < 3:
+            new[i] = -1
     return compact(new)
 
 
