@@ -442,6 +442,8 @@ def test_merge_chains_over_rounds():
     new, num = scanline_refine.merge(m, label, 4, src, dst, st, st + 20, 1.5, 1e-4)
     np.testing.assert_array_equal(new, np.zeros(8, np.int64))
     assert num == 1
+
+
 def test_valid_points_are_the_finite_ones_in_row_major_order():
     from perception.planes.scanline_lines import valid_points
 
