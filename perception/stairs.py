@@ -62,16 +62,13 @@ from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
 from perception.stairs_edges import (
     attach_risers,
-    edge_segment,
-    hull_line,
     make_risers,
-    riser_line,
+    share_outline_edges,
 )
 from perception.stairs_levels import (
     chain_levels,
-    group_levels,
+    floor_and_levels,
     longest_consistent_run,
-    split_floor,
 )
 from perception.stairs_outline import (
     Level,
@@ -80,6 +77,8 @@ from perception.stairs_outline import (
     gaps_and_extents,
     prepare_outlines,
 )
+from perception.stairs_treads import complete_partial_fronts, edge_lines, tread_record
+from perception.stairs_winders import pool_walking_line
 
 _DEFAULT_CONFIG = StairConfig()
 
@@ -122,31 +121,26 @@ def reconstruct(
     for p in planes:
         if len(p.polygon) < 3 or p.rms > cfg.max_plane_rms:
             continue
-        nz = abs(p.normal.item(2))
+        nz = abs(float(p.normal[2]))
         if nz >= cos_h:
             horizontal.append(p)
         elif nz <= sin_v:
             vertical.append(p)
 
-    levels = group_levels(horizontal, cfg)
-    if not levels:
+    if not horizontal:
         raise PerceptionError(f"no horizontal plane among {len(planes)} planes")
     # Only the levels above the floor can be treads: the floor's outline (often the hull
     # of many pieces) is never built.
-    floor, above = split_floor(levels, cfg)
-    levels = [levels[i] for i in above]
-    prepare_outlines(levels)
-    batched = sum(len(lv.poly) for lv in levels) <= _MAX_BATCH_VERTICES
-    if batched and levels:
-        gaps, narrow, longest = gaps_and_extents(levels)
-    else:
+    floor, levels, gaps, narrow, longest = floor_and_levels(horizontal, cfg, _MAX_BATCH_VERTICES)
+    if gaps is None:  # many vertices: extents level by level, gaps between candidates
+        prepare_outlines(levels)
         narrow, longest = extents_each(levels)
     cand = [
         i
         for i in range(len(levels))
         if longest[i] >= cfg.min_tread_width and narrow[i] >= cfg.min_tread_depth
     ]
-    if not batched or not levels:
+    if gaps is None:
         gaps = np.full((len(levels), len(levels)), np.inf)
         if cand:
             gaps[np.ix_(cand, cand)] = gaps_and_extents([levels[i] for i in cand])[0]
@@ -154,98 +148,25 @@ def reconstruct(
     if not chain:
         raise PerceptionError(
             f"no tread among {len(planes)} planes ({len(horizontal)} horizontal, "
-            f"{len(above)} levels above the floor)"
+            f"{len(levels)} levels above the floor)"
         )
     risers = make_risers(vertical, [lv.z for lv in chain], cfg)
     vp_xy = None if viewpoint is None else (float(viewpoint[0]), float(viewpoint[1]))
     front = attach_risers(chain, risers, floor, vp_xy, cfg)
 
-    n_lv = len(chain)
-    cents = [lv.cxy for lv in chain]
-
-    def toward_tread(k: int) -> tuple[float, float]:
-        r = front[k]
-        s = (cents[k][0] * r.n_xy[0] + cents[k][1] * r.n_xy[1]) - r.c_xy
-        return (r.n_xy[0], r.n_xy[1]) if s > 0 else (-r.n_xy[0], -r.n_xy[1])
-
-    results = []
-    last_turn = 0.0  # signed turn from front to back edge of the last tread [rad]
-    for k, lv in enumerate(chain):
-        # Expected ascent: own riser, neighbours' risers, neighbours' positions, viewpoint.
-        a0 = None
-        for j in (k, k + 1, k - 1):
-            if 0 <= j < n_lv and front[j] is not None:
-                a0 = toward_tread(j)
-                break
-        if a0 is None:
-            if k + 1 < n_lv:
-                a0 = (cents[k + 1][0] - cents[k][0], cents[k + 1][1] - cents[k][1])
-            elif k > 0:
-                a0 = (cents[k][0] - cents[k - 1][0], cents[k][1] - cents[k - 1][1])
-            elif viewpoint is not None:
-                a0 = (cents[k][0] - float(viewpoint[0]), cents[k][1] - float(viewpoint[1]))
-            else:
-                a0 = (1.0, 0.0)
-        norm = math.hypot(*a0) or 1.0
-        a0 = (a0[0] / norm, a0[1] / norm)
-
-        if front[k] is not None:
-            line_f = riser_line(lv, front[k], toward_tread(k))
-        else:
-            hull = hull_line(lv, (-a0[0], -a0[1]), cfg, cfg.edge_search_deg)
-            if hull is None:
-                continue
-            line_f = (-hull[0], -hull[1], -hull[2])
-        back_riser = front[k + 1] if k + 1 < n_lv else None
-        f0, f1, far = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
-        front_width = math.dist(f0, f1)
-        reliable = True
-        if back_riser is not None:
-            line_b = riser_line(lv, back_riser, line_f)
-        else:
-            hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
-            if hull is not None and hull[3] >= cfg.min_back_fraction * front_width:
-                line_b = hull[:3]
-            else:
-                # No trustworthy back side (a partial view): continue the last turn seen.
-                reliable = False
-                c, s_ = math.cos(last_turn), math.sin(last_turn)
-                bx, by = c * line_f[0] - s_ * line_f[1], s_ * line_f[0] + c * line_f[1]
-                line_b = (bx, by, max(bx * x + by * y for x, y in lv.poly_list()))
-        if reliable:
-            last_turn = math.atan2(
-                line_f[0] * line_b[1] - line_f[1] * line_b[0],
-                line_f[0] * line_b[0] + line_f[1] * line_b[1],
-            )
-        b0, b1, _ = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
-        m_f = ((f0[0] + f1[0]) / 2, (f0[1] + f1[1]) / 2)
-        ux, uy = line_f[0] + line_b[0], line_f[1] + line_b[1]
-        norm = math.hypot(ux, uy)
-        ux, uy = ux / norm, uy / norm
-        if cfg.walking_line == "extents":
-            # Depth between the edge lines along the walking line (through the middle of
-            # both edges' extents: either edge may be cut short by the view).
-            p_f, p_b = _walking_line(line_f, line_b, (f0, f1), (b0, b1))
-        else:
-            p_f, p_b = m_f, ((b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2)
-        depth = (p_b[0] - p_f[0]) * ux + (p_b[1] - p_f[1]) * uy
-        results.append(
-            dict(
-                level=lv,
-                f=(f0, f1),
-                b=(b0, b1),
-                m_f=m_f,
-                p_f=p_f,
-                u=(ux, uy),
-                n_f=line_f[:2],
-                depth=depth,
-                far=far,
-                width=max(front_width, math.dist(b0, b1)),
-                front_width=front_width,
-                risers=int(front[k] is not None) + int(back_riser is not None),
-                riser=front[k],
-            )
-        )
+    lines = edge_lines(chain, front, viewpoint, cfg)
+    share_outline_edges(
+        chain,
+        lines,
+        cfg.shared_edge_max_gap,
+        cfg.edge_merge_deg,
+        both=cfg.shared_edge_sides == "both",
+    )
+    results = [
+        tread_record(k, chain, front, e[0], e[2], cfg, front_seg=e[4])
+        for k, e in enumerate(lines)
+        if e is not None
+    ]
     if not results:
         raise PerceptionError("no tread edge could be found")
     results = _consistent_turns(results, math.radians(cfg.max_turn_deg))
@@ -255,6 +176,15 @@ def reconstruct(
         is_landing = results[-1]["far"] >= cfg.landing_depth_factor * statistics.median(depths)
     else:
         is_landing = results[-1]["far"] >= cfg.landing_min_depth
+    steps = results[:-1] if is_landing else results
+    drop = complete_partial_fronts(steps, chain, front, cfg)
+    if drop:
+        results = [r for r in results if all(r is not d for d in drop)]
+        steps = results[:-1] if is_landing else results
+        if not results:
+            raise PerceptionError("no tread edge could be found")
+    if cfg.walking_line == "extents":
+        pool_walking_line(steps, cfg)
 
     _rises(results, floor, cfg)
     treads = []
@@ -272,15 +202,18 @@ def reconstruct(
         p_f = m_f if landing else r["p_f"]  # where the walking line crosses the front edge
         c_xy = (p_f[0] + ux * depth / 2, p_f[1] + uy * depth / 2)
         conf = cfg.confidence_no_riser + cfg.confidence_per_riser * (r["risers"] + landing)
+        # A partly seen tread's plane is fitted to a strip: its tilt is not extrapolated
+        # over the completed outline (its points' mean height is kept, flat).
+        z_of = (lambda q, z=lv.z: z) if r.get("partial") else lv.z_xy
         treads.append(
             Tread(
                 index=k,
-                center=np.array([c_xy[0], c_xy[1], lv.z_xy(c_xy)]),
+                center=np.array([c_xy[0], c_xy[1], z_of(c_xy)]),
                 yaw=math.atan2(uy, ux),
                 rise=float(r["rise"]),
                 depth=float(depth),
                 width=float(width),
-                polygon=np.array([(x, y, lv.z_xy((x, y))) for x, y in outline.tolist()]),
+                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline.tolist()]),
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
             )
@@ -296,41 +229,6 @@ def reconstruct(
             "floor_seen": floor is not None,
         },
     )
-
-
-def _walking_line(line_f, line_b, front, back):
-    """Where the walking line crosses the front and back edge lines [m].
-
-    The tread spans the union of its two edges' observed extents across the ascent (each
-    edge may be cut short by the view, on either end); the walking line runs through the
-    middle of that union (for winders, whose radial edges are mirror images about the
-    bisector, the points of equal coordinate across the ascent are at equal radius: the
-    chord of the walking line of :func:`models.staircase.ground_truth`).
-
-    Args:
-        line_f, line_b: Front and back edge lines ``(nx, ny, c)``, normals along the ascent.
-        front, back: The edges' end points ``((x0, y0), (x1, y1))`` [m].
-
-    Returns:
-        ``(p_f, p_b)``: the walking line's points on the front and back line [m].
-    """
-    (fx, fy, cf), (bx, by, cb) = line_f[:3], line_b[:3]
-    ux, uy = _unit(fx + bx, fy + by)
-    dx, dy = -uy, ux
-    ts = [dx * x + dy * y for x, y in (*front, *back)]
-    mid = 0.5 * (min(ts) + max(ts))
-    return _point_on_line(fx, fy, cf, dx, dy, mid), _point_on_line(bx, by, cb, dx, dy, mid)
-
-
-def _unit(x: float, y: float) -> tuple[float, float]:
-    n = math.hypot(x, y) or 1.0
-    return x / n, y / n
-
-
-def _point_on_line(nx, ny, c, dx, dy, t):
-    """The point q of the line ``n . q = c`` with ``d . q = t`` (``d`` not along ``n``)."""
-    det = nx * dy - ny * dx
-    return ((c * dy - t * ny) / det, (t * nx - c * dx) / det)
 
 
 def _consistent_turns(results: list[dict], max_turn: float) -> list[dict]:

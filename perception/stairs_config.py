@@ -63,6 +63,32 @@ class StairConfig:
     """A back side taken from the outline must be at least this fraction of the front
     edge's length; else (a partial view) the back edge continues the previous tread's
     turn."""
+    winder_min_turn_deg: float = 4.0
+    """A tread whose front and back edges turn by at least this is a winder: runs of
+    winders share one axis and one walking line (:mod:`perception.stairs_winders`) [deg]."""
+    winder_turn_tolerance_deg: float = 5.0
+    """A winder whose turn differs from its run's median turn by more than this keeps its
+    own walking line [deg]."""
+    winder_axis_tolerance: float = 0.10
+    """A winder's edge lines must pass this close to its run's axis to take the run's
+    walking line [m]."""
+    shared_edge_max_gap: float = 0.06
+    """A tread's back side and the next tread's front side, both taken from their
+    outlines, closer than this are one edge: both take the line midway [m] (each outline
+    is pushed out by the range noise, one forwards, the other backwards)."""
+    shared_edge_sides: Literal["both", "front"] = "front"
+    """Which of two facing outline sides take the line midway: ``both``, or only the upper
+    tread's ``front`` (the lower tread keeps its back side). Lidar single scans, seed 0
+    bench frames: depth 1.02 / 0.79 cm (scan-line / two-point) with ``both``, 1.16 / 0.89 cm
+    with ``front``; with ``both`` the lidar mission of seed 4 fell (pelvis tilt 40.1 deg,
+    on a model closer to the truth), so ``front`` is the default."""
+    partial_depth_fraction: float = 0.75
+    """A tread with its front from the outline and its back from a riser, shallower than
+    this fraction of the median depth of the treads with both risers, has its front out
+    of view: the front edge is put at that median depth (:mod:`perception.stairs_treads`)."""
+    partial_min_depth: float = 0.15
+    """...with no tread bounded by two risers in view, such a tread shallower than this is
+    dropped (its front is out of view, its depth unknown) [m]."""
     edge_merge_deg: float = 8.0
     """Hull edges within this angle of each other form one straight side [deg]."""
     floor_height: float | None = 0.0
@@ -94,7 +120,11 @@ class StairConfig:
             "vertical_max_tilt_deg",
             "edge_search_deg",
             "max_turn_deg",
+            "winder_min_turn_deg",
+            "winder_turn_tolerance_deg",
         )
+        if self.shared_edge_sides not in ("both", "front"):
+            raise ConfigError("stairs.shared_edge_sides", self.shared_edge_sides, "both or front")
         if self.walking_line not in ("auto", "midpoints", "extents"):
             raise ConfigError(
                 "stairs.walking_line", self.walking_line, "auto, midpoints or extents"
@@ -120,6 +150,9 @@ class StairConfig:
             "edge_band",
             "floor_min_extent",
             "landing_min_depth",
+            "winder_axis_tolerance",
+            "shared_edge_max_gap",
+            "partial_min_depth",
         )
         for name in positive:
             v = getattr(self, name)
@@ -127,6 +160,10 @@ class StairConfig:
                 raise ConfigError(f"stairs.{name}", v, "a finite number > 0")
         if self.max_rise <= self.min_rise:
             raise ConfigError("stairs.max_rise", self.max_rise, f"> min_rise={self.min_rise}")
+        if not 0.0 <= self.partial_depth_fraction < 1.0:
+            raise ConfigError(
+                "stairs.partial_depth_fraction", self.partial_depth_fraction, "in [0, 1)"
+            )
         if not 0.0 < self.min_back_fraction <= 1.0:
             raise ConfigError("stairs.min_back_fraction", self.min_back_fraction, "in (0, 1]")
         if not 0.0 < self.rise_regularity < 1.0:

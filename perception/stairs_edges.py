@@ -15,7 +15,6 @@ Conventions: edge lines are ``n . q = c`` in xy with unit ``n`` [m].
 from __future__ import annotations
 
 import math
-from itertools import compress
 
 import numpy as np
 
@@ -56,20 +55,22 @@ class Riser:
 
 def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -> list[Riser]:
     """Vertical planes short and wide enough to be risers, whose top is at one of the
-    tread ``heights`` [m] (heights batched, the few survivors' extents in plain Python)."""
-    if not vertical:
+    tread ``heights`` [m] (heights batched, the survivors' extents in plain Python)."""
+    if not vertical or not heights:
         return []
     polys = [p.polygon for p in vertical]
     counts = np.array([len(p) for p in polys])
     starts = np.zeros(len(polys), dtype=np.intp)
     np.cumsum(counts[:-1], out=starts[1:])
-    z = np.concatenate(polys)[:, 2]
-    zs = np.stack([np.minimum.reduceat(z, starts), np.maximum.reduceat(z, starts)], 1).tolist()
-    out = []
+    P = np.concatenate(polys)
+    z = P[:, 2]
+    z0, z1 = np.minimum.reduceat(z, starts), np.maximum.reduceat(z, starts)
     tol, band = cfg.riser_top_tolerance, cfg.edge_band
-    for p, (z0, z1) in zip(vertical, zs, strict=True):
-        if z1 - z0 > cfg.max_riser_height or not any(abs(z1 - h) <= tol for h in heights):
-            continue
+    near = np.abs(z1[:, None] - np.asarray(heights)[None, :]).min(axis=1) <= tol
+    ok = (z1 - z0 <= cfg.max_riser_height) & near
+    out = []
+    for k in np.flatnonzero(ok).tolist():
+        p, zlo, zhi = vertical[k], float(z0[k]), float(z1[k])
         nx, ny = float(p.normal[0]), float(p.normal[1])
         h = math.hypot(nx, ny)
         px, py = -ny / h, nx / h
@@ -77,14 +78,16 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
         for x, y, zz in p.polygon.tolist():
             t = px * x + py * y
             t_all.append(t)
-            if zz >= z1 - band:
+            if zz >= zhi - band:
                 t_top.append(t)
-            if zz <= z0 + band:
+            if zz <= zlo + band:
                 t_bot.append(t)
         t0, t1 = min(t_all), max(t_all)
         if t1 - t0 < cfg.min_riser_width:
             continue
-        out.append(Riser(p, (z0, z1), (t0, t1), (min(t_top), max(t_top)), (min(t_bot), max(t_bot))))
+        out.append(
+            Riser(p, (zlo, zhi), (t0, t1), (min(t_top), max(t_top)), (min(t_bot), max(t_bot)))
+        )
     return out
 
 
@@ -156,12 +159,10 @@ def hull_line(
         return None
     merge = math.cos(math.radians(cfg.edge_merge_deg))
     nc = [normals[i] for i in cand]
-    similar = [[ax * bx + ay * by >= merge for bx, by in nc] for ax, ay in nc]
-    # compress + sum: the same left-to-right sums as a generator, at C speed.
-    cand_length = [length[j] for j in cand]
-    scores = [sum(compress(cand_length, row)) for row in similar]
+    similar = [[a[0] * b[0] + a[1] * b[1] >= merge for b in nc] for a in nc]
+    scores = [sum(length[j] for j, s in zip(cand, row, strict=True) if s) for row in similar]
     best = scores.index(max(scores))
-    members = list(compress(cand, similar[best]))
+    members = [j for j, s in zip(cand, similar[best], strict=True) if s]
     nx = sum(length[j] * normals[j][0] for j in members)
     ny = sum(length[j] * normals[j][1] for j in members)
     h = math.hypot(nx, ny)
@@ -196,6 +197,52 @@ def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bo
     return p0, p1, far
 
 
+def share_outline_edges(
+    chain: list[Level], lines: list, max_gap: float, max_deg: float, *, both: bool = True
+) -> None:
+    """One edge between two treads whose facing sides both come from their outlines.
+
+    A tread's back side and the next tread's front side are the same line in the world
+    (the riser between them, unseen). Each outline is pushed out by the range noise along
+    the beams: the lower tread's beyond the riser (the riser's lowest returns fall within
+    the tread plane's tolerance), the upper tread's in front of its nosing. When the two
+    lines are within ``max_deg`` [deg] of parallel and ``max_gap`` [m] of each other,
+    both (``both``; else only the upper tread's front side) are replaced, in place, by the
+    line midway (the bisector of the two).
+
+    Args:
+        chain: Treads bottom to top.
+        lines: Per tread ``[line_f, src_f, line_b, src_b, front_seg]`` or None (see
+            :func:`perception.stairs_treads.edge_lines`); normals along the ascent.
+        max_gap: Largest distance between the two lines [m].
+        max_deg: Largest angle between them [deg].
+    """
+    cos_max = math.cos(math.radians(max_deg))
+    for k in range(len(lines) - 1):
+        lo, hi = lines[k], lines[k + 1]
+        if lo is None or hi is None or lo[3] != "outline" or hi[1] != "outline":
+            continue
+        (ax, ay, ac), (bx, by, bc) = lo[2], hi[0]
+        if ax * bx + ay * by < cos_max:
+            continue
+        # Distance between the lines at the point of the back line nearest the midpoint
+        # of the two treads' centroids.
+        mx = 0.5 * (chain[k].cxy[0] + chain[k + 1].cxy[0])
+        my = 0.5 * (chain[k].cxy[1] + chain[k + 1].cxy[1])
+        h = ac - (ax * mx + ay * my)
+        qx, qy = mx + h * ax, my + h * ay
+        if abs(bx * qx + by * qy - bc) > max_gap:
+            continue
+        nx, ny = ax + bx, ay + by
+        s = math.hypot(nx, ny)
+        mid = (nx / s, ny / s, (ac + bc) / s)
+        hi[0] = mid
+        if both:
+            lo[2] = mid
+        if len(hi) > 4:
+            hi[4] = None  # a front edge segment computed for the old line
+
+
 __all__ = [
     "Riser",
     "attach_risers",
@@ -203,4 +250,5 @@ __all__ = [
     "hull_line",
     "make_risers",
     "riser_line",
+    "share_outline_edges",
 ]

@@ -17,11 +17,25 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines, within_gap
+from perception.stairs_outline import Level, extents_each, gaps_and_extents, prepare_outlines
 
 
 def group_levels(horizontal: list[Plane], cfg: StairConfig) -> list[Level]:
     """Stage 2: group by height, then by xy contact within a height group."""
+    return _group(horizontal, cfg, 0)[0]
+
+
+def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
+    """:func:`group_levels`, plus, when the planes' outlines have at most ``batch_limit``
+    vertices in all, the levels' pairwise gaps and (narrowest, longest) extents [m] from
+    one batch over the planes (:func:`gaps_and_extents`); else three Nones.
+
+    The gap of a merged level to another is the smallest gap of its planes to the other's
+    (the distance between the unions, whose hull's edges are the planes' own or bridges);
+    its extents are its hull's.
+    """
+    if not horizontal:
+        return [], None, None, None
     horizontal = sorted(horizontal, key=lambda p: float(p.centroid[2]))
     singles = [Level([p]) for p in horizontal]
     groups: list[list[int]] = []
@@ -30,30 +44,47 @@ def group_levels(horizontal: list[Plane], cfg: StairConfig) -> list[Level]:
             groups[-1].append(i)
         else:
             groups.append([i])
-    prepare_outlines(singles)  # one batch; merged levels are prepared when needed
-    if all(len(g) == 1 for g in groups):
-        return singles
-    levels = []
+    multi = [i for g in groups if len(g) > 1 for i in g]
+    batched = sum(len(lv.poly) for lv in singles) <= batch_limit
+    if batched:
+        prepare_outlines(singles)
+        G, narrow, longest = gaps_and_extents(singles)
+    elif multi:
+        # One batch for the members of every multi-plane group (gaps looked up per group).
+        members = [singles[i] for i in multi]
+        prepare_outlines(members)
+        Gm = gaps_and_extents(members)[0]
+        G = np.full((len(singles), len(singles)), np.inf)
+        G[np.ix_(multi, multi)] = Gm
+    clusters: list[list[int]] = []
     for g in groups:
         if len(g) == 1:
-            levels.append(singles[g[0]])
+            clusters.append(g)
             continue
-        close = within_gap([singles[i] for i in g], cfg.merge_gap).tolist()
         parent = {i: i for i in g}
-        # Pairs in row-major order over the upper triangle, in plain Python (a few
-        # hundred at most: numpy's per-call overhead would dominate).
-        for a, row in enumerate(close):
-            for b in range(a + 1, len(row)):
-                if row[b]:
-                    parent[_find(parent, g[b])] = _find(parent, g[a])
-        clusters: dict[int, list[int]] = {}
+        for a, b in np.argwhere(np.triu(G[np.ix_(g, g)] <= cfg.merge_gap, 1)).tolist():
+            parent[_find(parent, g[b])] = _find(parent, g[a])
+        found: dict[int, list[int]] = {}
         for i in g:
-            clusters.setdefault(_find(parent, i), []).append(i)
-        levels.extend(
-            Level([horizontal[i] for i in c]) if len(c) > 1 else singles[c[0]]
-            for c in clusters.values()
-        )
-    return sorted(levels, key=lambda lv: lv.z)
+            found.setdefault(_find(parent, i), []).append(i)
+        clusters.extend(found.values())
+    levels = [Level([horizontal[i] for i in c]) if len(c) > 1 else singles[c[0]] for c in clusters]
+    order = sorted(range(len(levels)), key=lambda k: levels[k].z)
+    levels, clusters = [levels[k] for k in order], [clusters[k] for k in order]
+    if not batched:
+        return levels, None, None, None
+    if len(clusters) == len(singles):
+        perm = [c[0] for c in clusters]
+        return levels, G[np.ix_(perm, perm)], narrow[perm], longest[perm]
+    perm = [i for c in clusters for i in c]
+    starts = np.cumsum([0] + [len(c) for c in clusters[:-1]])
+    Gp = G[np.ix_(perm, perm)]
+    gaps = np.minimum.reduceat(np.minimum.reduceat(Gp, starts, axis=0), starts, axis=1)
+    narrow, longest = narrow[starts].copy(), longest[starts].copy()
+    merged = [k for k, c in enumerate(clusters) if len(c) > 1]
+    prepare_outlines([levels[k] for k in merged])
+    narrow[merged], longest[merged] = extents_each([levels[k] for k in merged])
+    return levels, gaps, narrow, longest
 
 
 def longest_consistent_run(ok: list[bool]) -> slice:
@@ -76,6 +107,30 @@ def _find(parent: dict[int, int], i: int) -> int:
         parent[i] = parent[parent[i]]
         i = parent[i]
     return i
+
+
+def floor_and_levels(horizontal: list[Plane], cfg: StairConfig, batch_limit: int = 0):
+    """Stage 2 with the floor split off: the floor level (if seen), the levels above it,
+    and their gaps, narrowest and longest extents (see :func:`_group`; Nones unless the
+    floor height is known and the outlines have at most ``batch_limit`` vertices).
+
+    With a known ``floor_height`` every horizontal plane within ``level_tolerance`` of it is
+    one floor level (its pieces are not grouped by contact: the floor is never a tread and
+    its outline is never built), and only the planes above it are grouped; otherwise
+    :func:`group_levels` then :func:`split_floor`.
+    """
+    if cfg.floor_height is None:
+        levels = group_levels(horizontal, cfg)
+        floor, above = split_floor(levels, cfg)
+        return floor, [levels[i] for i in above], None, None, None
+    fh, tol = cfg.floor_height, cfg.level_tolerance
+    z = [float(p.centroid[2]) for p in horizontal]
+    on_floor = [p for p, zz in zip(horizontal, z, strict=True) if abs(zz - fh) <= tol]
+    floor = Level(on_floor) if on_floor else None
+    top = floor.z + tol if on_floor else fh
+    # Every level above is a mean of planes above ``top``, so above it too.
+    above = [p for p, zz in zip(horizontal, z, strict=True) if zz > top]
+    return (floor, *_group(above, cfg, batch_limit))
 
 
 def split_floor(levels: list[Level], cfg: StairConfig) -> tuple[Level | None, list[int]]:
@@ -112,14 +167,15 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     w = [levels[i].weight for i in cand]
     best = [(1, w[j]) for j in range(n)]
     prev = [-1] * n
-    lo_rise, hi_rise = cfg.min_rise, cfg.max_rise
-    lo_gap, hi_gap = -cfg.max_tread_overlap, cfg.max_tread_gap
     for j in range(n):
         for i in range(j):
-            if not lo_rise <= z[j] - z[i] <= hi_rise:
-                continue
+            dz = z[j] - z[i]
             score = (best[i][0] + 1, best[i][1] + w[j])
-            if score > best[j] and lo_gap <= gaps_l[i][j] <= hi_gap:
+            if (
+                cfg.min_rise <= dz <= cfg.max_rise
+                and score > best[j]
+                and -cfg.max_tread_overlap <= gaps_l[i][j] <= cfg.max_tread_gap
+            ):
                 best[j], prev[j] = score, i
     j = max(range(n), key=lambda k: best[k])
     chain = []
@@ -136,4 +192,10 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     return chain[longest_consistent_run(ok)]
 
 
-__all__ = ["chain_levels", "group_levels", "longest_consistent_run", "split_floor"]
+__all__ = [
+    "chain_levels",
+    "floor_and_levels",
+    "group_levels",
+    "longest_consistent_run",
+    "split_floor",
+]

@@ -4,17 +4,12 @@ Helpers of :mod:`perception.stairs` (Oßwald et al. 2011, Sec. VI-B, stages 2 an
 horizontal planes of one height level and the convex hulls that bound their edges). A
 :class:`Level` is one candidate tread; :func:`prepare_outlines` stores its outline's
 edges, and :func:`gaps_and_extents` measures, batched over all levels, how far outlines
-are apart (separating axes) and how deep and wide each one is; :func:`within_gap` decides
-which pieces of one height touch (float32, with a float64 fallback near the limit).
+are apart (separating axes) and how deep and wide each one is.
 
-Conventions: world z up; outlines are counter-clockwise seen from above, in xy [m]; a
-single plane's outline need not be convex (the lidar scan-line hulls of the closed-loop
-scans turn back by up to 0.5 rad at some vertices), so the gaps take every vertex.
+Conventions: world z up; outlines are convex, counter-clockwise seen from above, in xy [m].
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -36,21 +31,21 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
         except (QhullError, ValueError):
             pass
     srt = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()
-    lower: list = []
-    upper: list = []
+    return np.array(_chain(srt)[:-1] + _chain(srt[::-1])[:-1])
+
+
+def _chain(srt: list) -> list:
+    """One half of Andrew's monotone chain over points sorted along x (cross inlined)."""
+    out: list = []
     for p in srt:
-        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 1e-15:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(srt):
-        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 1e-15:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
-
-
-def _cross(o, a, b) -> float:
-    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+        px, py = p
+        while len(out) >= 2:
+            (ox, oy), (ax, ay) = out[-2], out[-1]
+            if (ax - ox) * (py - oy) - (ay - oy) * (px - ox) > 1e-15:
+                break
+            out.pop()
+        out.append(p)
+    return out
 
 
 # ---------------------------------------------------------------- intermediate records
@@ -59,7 +54,7 @@ def _cross(o, a, b) -> float:
 class Level:
     """One candidate tread: same-height, touching horizontal planes merged.
 
-    The edge arrays (``lengths``, ``normals``) are filled, for all levels at
+    The edge arrays (``edges``, ``lengths``, ``normals``) are filled, for all levels at
     once, by :func:`prepare_outlines`. The outline of merged planes (their convex hull)
     is computed on first use: the floor and levels below it never need one.
     """
@@ -72,6 +67,7 @@ class Level:
         "normal",
         "offset",
         "weight",
+        "edges",
         "lengths",
         "normals",
         "_list",
@@ -88,7 +84,7 @@ class Level:
         else:
             w = np.array([max(len(p.inliers), 1) for p in planes], float)
             n = w @ np.array([p.normal for p in planes])
-            normal = (n / math.sqrt(n.dot(n))).tolist()  # as np.linalg.norm, less overhead
+            normal = (n / np.linalg.norm(n)).tolist()
             point = (w @ np.array([p.centroid for p in planes]) / w.sum()).tolist()
             self._poly, self._planes = None, planes
             weight = int(w.sum())
@@ -99,7 +95,7 @@ class Level:
         self.weight = weight
         self.z = point[2]
         self.cxy = (point[0], point[1])
-        self.normals = self.lengths = None
+        self.normals = self.edges = self.lengths = None
         self._list = self._edge_lists = None
 
     @property
@@ -114,7 +110,7 @@ class Level:
     @poly.setter
     def poly(self, value: np.ndarray) -> None:
         self._poly, self._list, self._edge_lists = value, None, None
-        self.normals = self.lengths = None
+        self.normals = self.edges = self.lengths = None
 
     def poly_list(self) -> list:
         """The outline as a list of [x, y] (cached)."""
@@ -140,43 +136,71 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def prepare_outlines(levels: list[Level]) -> None:
-    """Orient every outline counter-clockwise, drop repeated vertices, and store each
-    level's edge lengths and unit outward normals (batched over all levels; levels
-    already prepared are skipped)."""
+def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
+    """Orient every outline counter-clockwise, drop repeated vertices, replace dented
+    outlines by their convex hulls, and store each level's edges, their lengths and unit
+    outward normals (batched over all levels; levels already prepared are skipped;
+    ``convex``: the hulls were just taken, do not take them again)."""
     levels = [lv for lv in levels if lv.normals is None]
     if not levels:
         return
     L = len(levels)
-    count = np.array([len(lv.poly) for lv in levels])
+    polys = [lv.poly for lv in levels]
+    count = np.array([len(p) for p in polys])
     start = np.zeros(L, dtype=np.intp)
     np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate([lv.poly for lv in levels])
+    V = np.concatenate(polys)
     nxt = np.arange(1, len(V) + 1)
     nxt[start + count - 1] = start
     W = V[nxt]
+    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
+    if area.min() < 0:
+        # Clockwise outlines: reverse them in the batch (same vertices, so no new repeats).
+        order = np.arange(len(V))
+        for k in np.flatnonzero(area < 0).tolist():
+            lo, hi = start[k], start[k] + count[k]
+            order[lo:hi] = order[lo:hi][::-1]
+            levels[k]._poly, levels[k]._list = polys[k][::-1], None
+        V = V[order]
+        W = V[nxt]
     E = W - V
     length = np.hypot(E[:, 0], E[:, 1])
-    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
-    redo = [False] * L
-    if area.min() < 0 or length.min() < 1e-9:
-        # Rare: clockwise or repeated vertices. Fix those outlines and redo only them.
-        for k, lv in enumerate(levels):
-            sl = slice(start[k], start[k] + count[k])
-            keep = length[sl] > 1e-9
-            if not keep.all() and keep.sum() >= 3:
-                lv.poly, redo[k] = lv.poly[keep], True
-            if area[k] < 0:
-                lv.poly, redo[k] = lv.poly[::-1], True
-    N = E[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
+    if length.min() < 1e-9:  # repeated vertices (rare)
+        return _prepare_each(levels)
+    # Reflex vertices (an outline projected onto a tilted plane may dent by a fraction of
+    # a millimetre): those outlines become their convex hulls, as the gaps need.
+    En = E[nxt]
+    reflex = E[:, 0] * En[:, 1] - E[:, 1] * En[:, 0] < -1e-12 * length * length[nxt]
+    if reflex.any():
+        for k in np.flatnonzero(np.logical_or.reduceat(reflex, start)).tolist():
+            hull = convex_hull_xy(levels[k].poly)
+            if len(hull) >= 3:
+                levels[k]._poly, levels[k]._list = hull, None
+        return prepare_outlines(levels, convex=True) if not convex else _prepare_each(levels)
+    N = np.empty_like(E)
+    N[:, 0], N[:, 1] = E[:, 1] / length, -E[:, 0] / length
     bounds = np.append(start, len(V)).tolist()
     for k, lv in enumerate(levels):
-        if not redo[k]:
-            lo, hi = bounds[k], bounds[k + 1]
-            lv.lengths, lv.normals = length[lo:hi], N[lo:hi]
-            lv._edge_lists = None
-    if any(redo):
-        prepare_outlines([lv for lv, r in zip(levels, redo, strict=True) if r])
+        lo, hi = bounds[k], bounds[k + 1]
+        lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
+        lv._edge_lists = None
+
+
+def _prepare_each(levels: list[Level]) -> None:
+    """:func:`prepare_outlines` one level at a time, dropping every repeated vertex."""
+    for lv in levels:
+        poly = lv.poly
+        while len(poly) > 3:
+            e = np.roll(poly, -1, 0) - poly
+            keep = np.hypot(e[:, 0], e[:, 1]) >= 1e-9
+            if keep.all() or keep.sum() < 3:
+                break
+            poly = poly[keep]
+        lv.poly = poly
+        e = np.roll(poly, -1, 0) - poly
+        length = np.hypot(e[:, 0], e[:, 1])
+        lv.edges, lv.lengths = e, length
+        lv.normals = e[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
 
 
 def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,6 +212,13 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     closest features are two corners; negative when the outlines overlap (minus the
     smallest penetration depth along those normals). Extents are the widths
     across each level's own edge normals (for a rectangle: its depth and its width).
+
+    Each separation needs the vertex of the other outline farthest against the edge
+    normal: on a counter-clockwise convex outline the outward edge normals turn
+    monotonically, and the vertex after edge ``k`` is the farthest for every direction
+    between normals ``k`` and ``k + 1``, so one sorted search over all levels' normal
+    angles finds it (E x L look-ups instead of the E x V product of
+    :func:`gaps_and_extents_dense`; the same values).
     """
     L = len(levels)
     count = np.array([len(lv.poly) for lv in levels])
@@ -195,29 +226,35 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     np.cumsum(count[:-1], out=start[1:])
     V = np.concatenate([lv.poly for lv in levels])
     N = np.concatenate([lv.normals for lv in levels])
-    sup = np.einsum("ij,ij->i", V, N)
-    # Vertex slabs as in within_gap: minima across slabs, the support subtracted after.
-    vmax = int(count.max())
-    slabs = start + np.minimum(np.arange(vmax)[:, None], count - 1)  # (vmax, L)
-    low = (V[slabs.ravel()] @ N.T).reshape(vmax, L, len(V)).min(axis=0)  # (L, E)
-    low -= sup  # low[b, e]: separation of level b from edge e's line
-    G = np.maximum.reduceat(low, start, axis=1)  # G[b, a]: separation of b from a's edges
-    own = -low[np.repeat(np.arange(L), count), np.arange(len(V))]  # widths across own edges
+    n = len(V)
+    sup = N[:, 0] * V[:, 0] + N[:, 1] * V[:, 1]  # vertex k lies on edge k
+    nxt = np.arange(1, n + 1)
+    nxt[start + count - 1] = start
+    two_pi = 2.0 * np.pi
+    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi
+    level = np.repeat(np.arange(L), count)
+    key = level * 8.0 + ang  # levels in blocks (8 > 2 pi), angles ascending within
+    order = np.argsort(key, kind="stable")
+    # Direction -n_e of every edge e against every level b, queried in sorted order.
+    phi = (ang + np.pi) % two_pi
+    ps = np.argsort(phi, kind="stable")
+    q = np.arange(L)[:, None] * 8.0 + phi[ps][None, :]  # (L, E), ascending row-major
+    pos = np.searchsorted(key[order], q.ravel(), side="right").reshape(L, n) - 1
+    lo = start[:, None]
+    pos = np.where(pos < lo, lo + count[:, None] - 1, pos)  # below the block's first: wrap
+    far = nxt[order][pos]  # (L, E): each level's vertex farthest against n_e
+    proj = N[ps, 0] * V[:, 0][far] + N[ps, 1] * V[:, 1][far] - sup[ps]
+    MT = np.empty((n, L))
+    MT[ps] = proj.T
+    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
+    own = -MT[np.arange(n), level]  # widths across own edges
     narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
-    return np.maximum(G, G.T), narrow, longest
+    return np.maximum(GT, GT.T), narrow, longest
 
 
-def within_gap(levels: list[Level], limit: float) -> np.ndarray:
-    """(L, L) bool: the pairs of :func:`prepare_outlines`-d levels whose gap by
-    :func:`gaps_and_extents` is at most ``limit`` [m], decided as that gap decides.
-
-    The product runs in float32 (half the CPU time of float64 for the floor's 10-20
-    pieces, the largest product of the reconstruction). Its rounding error is below
-    ``13 u S`` with ``u = 2**-24`` and ``S`` the largest vertex coordinate magnitude [m]
-    (conversions, two products, a sum and a difference, each within ``u`` of terms at
-    most ``sqrt(2) S``); when any gap lies within ``1e-5 (1 + S)`` m of ``limit`` (ten
-    times that bound), the float64 gaps decide instead, so the answer is always theirs.
-    """
+def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`gaps_and_extents` by the dense (edges x vertices) product: the reference
+    the support-vertex search is tested against."""
     L = len(levels)
     count = np.array([len(lv.poly) for lv in levels])
     start = np.zeros(L, dtype=np.intp)
@@ -225,21 +262,34 @@ def within_gap(levels: list[Level], limit: float) -> np.ndarray:
     V = np.concatenate([lv.poly for lv in levels])
     N = np.concatenate([lv.normals for lv in levels])
     sup = np.einsum("ij,ij->i", V, N)
-    # Vertices slab by slab: slab k holds every level's k-th vertex (its last one again
-    # past its end, which leaves minima unchanged), so the minimum over each level's
-    # vertices is an elementwise minimum across slabs (numpy's segmented reductions cost
-    # ~25 ns a segment here, a fifth of this function with reduceat).
-    vmax = int(count.max())
-    slabs = start + np.minimum(np.arange(vmax)[:, None], count - 1)  # (vmax, L)
-    D = V.astype(np.float32)[slabs.ravel()] @ N.astype(np.float32).T
-    low = D.reshape(vmax, L, len(V)).min(axis=0)  # (L, E): level b's lowest along normal e
-    low -= sup.astype(np.float32)  # after the minimum: rounding is monotone, same values
-    G = np.maximum.reduceat(low, start, axis=1)  # G[b, a]: separation of b from a's edges
-    gaps = np.maximum(G, G.T)
-    margin = 1e-5 * (1.0 + float(np.abs(V).max()))
-    if not (np.abs(gaps - limit) > margin).all():  # also when a gap is NaN
-        return gaps_and_extents(levels)[0] <= limit
-    return gaps <= limit
+    # Edge-major (E, V) so that both reductions run along contiguous memory.
+    D = N @ V.T
+    D -= sup[:, None]
+    MT = np.minimum.reduceat(D, start, axis=1)  # (E, L): min outside distance
+    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
+    own = -MT[np.arange(len(V)), np.repeat(np.arange(L), count)]  # widths across own edges
+    narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
+    return np.maximum(GT, GT.T), narrow, longest
+
+
+def extents_padded(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
+    """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, batched: outlines
+    and edge normals padded to the largest outline by repeating their first entry (which
+    changes no extent)."""
+    L = len(levels)
+    if L == 0:
+        return np.empty(0), np.empty(0)
+    count = np.array([len(lv.poly) for lv in levels])
+    start = np.zeros(L, dtype=np.intp)
+    np.cumsum(count[:-1], out=start[1:])
+    m = int(count.max())
+    col = np.arange(m)
+    idx = start[:, None] + np.where(col < count[:, None], col, 0)  # (L, m)
+    V = np.concatenate([lv.poly for lv in levels])[idx]  # (L, m, 2)
+    N = np.concatenate([lv.normals for lv in levels])[idx]
+    proj = np.einsum("lvk,lek->lve", V, N)
+    width = proj.max(axis=1) - proj.min(axis=1)  # (L, m): across each edge normal
+    return width.min(axis=1), width.max(axis=1)
 
 
 def extents_each(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
@@ -256,7 +306,8 @@ __all__ = [
     "Level",
     "convex_hull_xy",
     "extents_each",
+    "extents_padded",
     "gaps_and_extents",
-    "within_gap",
+    "gaps_and_extents_dense",
     "prepare_outlines",
 ]

@@ -470,35 +470,134 @@ def test_winder_with_a_cut_back_edge_keeps_its_walking_line():
     assert 0.005 < off < 0.02, off
 
 
-def test_within_gap_decides_as_float64_gaps():
-    """The float32 pair test of level merging (stairs_outline.within_gap) gives the same
-    pairs as the float64 gaps: random rotated squares a few metres from the origin, and
-    squares exactly at the limit (where it falls back to float64)."""
-    from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines, within_gap
+# ---------------------------------------------------------------- single-scan depth fixes
 
-    rng = np.random.default_rng(7)
 
-    def level(center, half, angle, z=0.0):
-        c, s = math.cos(angle), math.sin(angle)
-        sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * half
-        xy = sq @ np.array([[c, s], [-s, c]]) + center
-        pts = sample_polygon(xy, z, 0.05)
-        return Level([make_plane(pts, np.arange(len(pts)))])
+def _cut_along_ascent(t, keep_from: float, keep_to: float):
+    """Tread ``t``'s outline kept between fractions of its width across the ascent (0 at
+    the end on the right of the ascent), and the matching part of its front edge."""
+    w = np.array([-math.sin(t.yaw), math.cos(t.yaw)])
+    poly = t.polygon[:, :2]
+    s = poly @ w
+    lo, hi = s.min() + keep_from * (s.max() - s.min()), s.min() + keep_to * (s.max() - s.min())
+    return clip_halfplane(clip_halfplane(poly, w, hi), -w, -lo)
 
-    for _ in range(5):
-        levels = [
-            level(rng.uniform(2.0, 4.0, 2), rng.uniform(0.05, 0.3), rng.uniform(0, math.pi))
-            for _ in range(12)
-        ]
-        prepare_outlines(levels)
-        for limit in (0.0, 0.1, 0.3):
-            exact = gaps_and_extents(levels)[0] <= limit
-            np.testing.assert_array_equal(within_gap(levels, limit), exact)
-    # Two axis-aligned squares 0.1 m apart: the gap equals the limit to rounding.
-    pair = [level(np.array([3.0, 1.0]), 0.2, 0.0), level(np.array([3.5, 1.0]), 0.2, 0.0)]
-    prepare_outlines(pair)
-    gap = gaps_and_extents(pair)[0][0, 1]
-    assert abs(gap - 0.1) < 1e-9, gap
-    for limit in (gap, np.nextafter(gap, -1.0), np.nextafter(gap, 1.0)):
-        exact = gaps_and_extents(pair)[0] <= limit
-        np.testing.assert_array_equal(within_gap(pair, limit), exact)
+
+def test_winder_cut_at_one_end_takes_the_run_walking_line():
+    """A winder whose inner 40 % is out of view (tread, front and back risers): its own
+    extents' middle lies 18 cm outside the walking line, where the going is 5.6 cm longer;
+    the run of winders shares one axis and radii, so depth and centre stay on the walking
+    line (Oßwald et al. 2011 treat straight flights only; this is our extension)."""
+    truth = spiral("left")  # left turn: the newel, the inner end, on the left of the ascent
+    k = 5  # a winder between winders
+    t, nxt = truth.treads[k], truth.treads[k + 1]
+    w = np.array([-math.sin(t.yaw), math.cos(t.yaw)])  # across the ascent, to the left
+    cut = _cut_along_ascent(t, 0.0, 0.6)
+    s_hi = (cut @ w).max()
+    groups = surface_points(truth, surfaces=[s for s in range(len(truth.surfaces)) if s != k])
+    groups = [g for g in groups if not _is_riser_of(g, nxt)]
+    groups.append(sample_polygon(cut, t.height, 0.02))
+    for tread, z0, z1 in ((t, truth.treads[k - 1].height, t.height), (nxt, t.height, nxt.height)):
+        a, b = front_edge(tread)  # each riser seen from its right end up to the cut
+        right, left = (a, b) if a @ w < b @ w else (b, a)
+        end = right + (left - right) * (s_hi - right @ w) / ((left - right) @ w)
+        groups.append(sample_riser(right, end, z0, z1, 0.02))
+    model = reconstruct(planes_from_groups(groups), StairConfig(walking_line="extents"))
+    e = next(s for s in model.treads if abs(s.height - t.height) < 0.01)
+    np.testing.assert_allclose(e.depth, t.depth, atol=TOL)  # 1 mm, not 5.6 cm
+    np.testing.assert_allclose(e.center[:2], t.center[:2], atol=TOL)
+    np.testing.assert_allclose(e.yaw, t.yaw, atol=TOL)
+
+
+def _is_riser_of(points: np.ndarray, tread) -> bool:
+    """Whether a point group is the vertical riser in front of ``tread``."""
+    a, b = front_edge(tread)
+    if np.ptp(points[:, 2]) < 1e-6:
+        return False
+    d = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
+    return bool(np.allclose((points[:, :2] - a) @ d, 0.0, atol=1e-9))
+
+
+def test_facing_outline_sides_share_the_line_midway():
+    """No risers seen; each tread's outline pushed 2 cm out at both ends along the ascent
+    (range noise smears returns past the edges along the beams): between two treads the
+    lower one's back side and the upper one's front side are 4 cm apart, and both take
+    the line midway, the true riser; only the first front (no tread below to pair with)
+    and the last tread's back keep the 2 cm."""
+    spec = StairSpec(num_steps=6, rise=0.12, going=0.28, width=0.9, turn_per_step_deg=0.0)
+    truth = ground_truth(spec)
+    groups = [sample_polygon(np.array([[-1.5, -1.5], [0, -1.5], [0, 1.5], [-1.5, 1.5]]), 0, 0.04)]
+    for t in truth.surfaces:
+        x0, x1 = t.polygon[:, 0].min() - 0.02, t.polygon[:, 0].max() + 0.02
+        y0, y1 = t.polygon[:, 1].min(), t.polygon[:, 1].max()
+        groups.append(
+            sample_polygon(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), t.height, 0.02)
+        )
+    model = reconstruct(planes_from_groups(groups), StairConfig(shared_edge_sides="both"))
+    assert len(model.treads) == len(truth.treads)
+    for k, (e, t) in enumerate(zip(model.treads, truth.treads, strict=True)):
+        extra = 0.02 if k == 0 else 0.0  # the first front edge keeps its 2 cm
+        np.testing.assert_allclose(e.depth, t.depth + extra, atol=TOL, err_msg=f"tread {k}")
+    # The default moves only the upper tread's front side: each tread keeps its back 2 cm.
+    model = reconstruct(planes_from_groups(groups))
+    for k, (e, t) in enumerate(zip(model.treads, truth.treads, strict=True)):
+        extra = 0.04 if k == 0 else 0.02
+        np.testing.assert_allclose(e.depth, t.depth + extra, atol=TOL, err_msg=f"tread {k}")
+
+
+def test_partly_seen_tread_takes_the_going_of_its_neighbours():
+    """A winder seen only over its back 10 cm (its front under the robot), with its back
+    riser; its neighbours have both risers: its front edge is put one median going in
+    front of the back edge, turned by the neighbours' turn (not 20 cm too shallow)."""
+    truth = spiral("left")
+    k = 5
+    t = truth.treads[k]
+    nb_a, nb_b = front_edge(truth.treads[k + 1])  # tread k's back edge
+    n = np.array([math.cos(t.yaw), math.sin(t.yaw)])
+    c_back = max(nb_a @ n, nb_b @ n)
+    strip = clip_halfplane(t.polygon[:, :2], -n, -(c_back - 0.10))
+    groups = surface_points(truth, surfaces=[s for s in range(len(truth.surfaces)) if s != k])
+    groups.append(sample_polygon(strip, t.height, 0.01))
+    model = reconstruct(planes_from_groups(groups), StairConfig(walking_line="extents"))
+    e = next(s for s in model.treads if abs(s.height - t.height) < 0.01)
+    np.testing.assert_allclose(e.depth, t.depth, atol=TOL)  # 1 mm
+    np.testing.assert_allclose(e.center[:2], t.center[:2], atol=TOL)
+
+
+def test_partly_seen_tread_without_a_going_in_view_is_dropped():
+    """The same strip with no tread bounded by two risers in view: its depth is unknown,
+    so it is left out rather than reported 20 cm too shallow."""
+    truth = spiral("left")
+    k = 5
+    t = truth.treads[k]
+    nb_a, nb_b = front_edge(truth.treads[k + 1])
+    n = np.array([math.cos(t.yaw), math.sin(t.yaw)])
+    strip = clip_halfplane(t.polygon[:, :2], -n, -(max(nb_a @ n, nb_b @ n) - 0.10))
+    groups = surface_points(truth, surfaces=[k + 1], floor=False)
+    groups.append(sample_polygon(strip, t.height, 0.01))
+    model = reconstruct(planes_from_groups(groups), StairConfig(floor_height=None))
+    assert all(abs(s.height - t.height) > 0.01 for s in model.surfaces)
+
+
+def test_support_vertex_gaps_match_the_dense_product():
+    """Gaps and extents from the sorted support-vertex search equal the dense
+    edges x vertices product on random convex outlines (to 1e-12 m)."""
+    from perception.stairs_outline import (
+        Level,
+        convex_hull_xy,
+        gaps_and_extents,
+        gaps_and_extents_dense,
+        prepare_outlines,
+    )
+
+    rng = np.random.default_rng(3)
+    levels = []
+    for i in range(12):
+        pts = rng.normal(size=(int(rng.integers(3, 30)), 2)) * rng.uniform(0.05, 0.5, 2)
+        hull = convex_hull_xy(pts + rng.uniform(-1, 1, 2))
+        poly = np.column_stack([hull[::-1] if i % 2 else hull, np.zeros(len(hull))])
+        levels.append(Level([make_plane(poly, np.arange(len(poly)))]))
+        levels[-1].poly = poly[:, :2]
+    prepare_outlines(levels)
+    for a, b in zip(gaps_and_extents(levels), gaps_and_extents_dense(levels), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
