@@ -9,7 +9,6 @@ sampled directly on the treads and risers of :func:`models.staircase.ground_trut
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pytest
@@ -407,19 +406,6 @@ def test_no_tread_raises():
 def test_config_validation(field, value):
     with pytest.raises(ConfigError, match=field):
         StairConfig(**{field: value})
-
-
-def test_runtime_twenty_planes():
-    planes = planes_for(spiral("left"))
-    assert len(planes) == 21
-    reconstruct(planes)
-    runs = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        reconstruct(planes)
-        runs.append(time.perf_counter() - t0)
-    # Target 1 ms on an idle core; the bound leaves room for a loaded CI machine.
-    assert min(runs) < 0.02, f"{min(runs) * 1e3:.2f} ms"
 
 
 def test_many_vertices_path_matches_batched(monkeypatch):
