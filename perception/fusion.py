@@ -29,8 +29,9 @@ ours, :mod:`perception.fusion_edges`) a tread the newest scan saw that is clearl
 than both its neighbours (a partial view), clearly wider than both (a merged outline) or of
 irregular depth between two regular ones is rebuilt between the lower neighbour's back edge
 and the upper neighbour's front edge; and where two consecutive treads disagree on their
-shared edge (midpoints more than ``edge_tolerance`` apart), the one whose width is farther
-off the median takes the other's edge, if the newest scan saw it.
+shared edge (midpoints more than ``edge_tolerance`` apart), the one whose copy of that
+edge is shorter (by more than ``mend_width_margin``) takes the other's, if the newest
+scan saw it.
 
 Evidence (ours, issue #5): a tread no scan has just seen is never re-shaped (only kept or
 replaced by a sighting); a rebuilt or mended tread is never more confident than the

@@ -55,7 +55,7 @@ class FusionConfig:
     complete_narrow: bool = True
     """Rebuild a tread narrower (or wider) than both neighbours by more than
     ``size_tolerance``, or whose depth is irregular (``depth_regularity``), from their
-    shared edges (ours; see :func:`_complete_narrow`)."""
+    shared edges (ours; see :func:`perception.fusion_edges.complete_narrow`)."""
     neighbour_tolerance: float = 0.08
     """Position consistency (ours): once the fused model has ``min_regular_treads``
     treads, a sighting whose centre is farther than this [m] (along the ascent; across
@@ -67,7 +67,7 @@ class FusionConfig:
     edge_tolerance: float = 0.05
     """Shared edges (ours): when a tread's back edge and the next tread's front edge, the
     same riser, have midpoints farther apart than this [m] (xy), the tread with the shorter
-    version of that edge takes the other's (see :func:`_mend_edges`), when
+    version of that edge takes the other's (see :func:`perception.fusion_edges.mend_edges`), when
     the result's depth is regular. 0 disables."""
     mend_width_margin: float = 0.02
     """...and only when the two versions of the shared edge differ in length by more than

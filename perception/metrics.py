@@ -192,12 +192,13 @@ def plane_angle_errors(
 
     For each tread: its supporting plane is the largest horizontal plane (normal within
     15 deg of z) whose centroid lies within ``height_tolerance`` [m] of the tread's height
-    and inside its outline (grown by ``riser_distance``); its riser the widest vertical
-    plane (normal within 15 deg of horizontal, within 20 deg of the front edge's normal)
-    whose top is within ``2 * height_tolerance`` of the height, whose line passes within
-    ``riser_distance`` [m] of the front edge's midpoint and whose centroid lies along the
-    front edge, not beyond its ends by more than ``riser_distance`` (a winder's front edge
-    points at the newel: its line also meets the far side of the newel post).
+    and inside its outline (grown by ``riser_distance``); its riser the vertical plane
+    with the most inliers (normal within 15 deg of horizontal, within 20 deg of the front
+    edge's normal) whose top is within ``2 * height_tolerance`` of the height, whose line
+    passes within ``riser_distance`` [m] of the front edge's midpoint and whose centroid
+    lies along the front edge, not beyond its ends by more than ``riser_distance`` (a
+    winder's front edge points at the newel: its line also meets the far side of the
+    newel post).
 
     Returns:
         ``{"parallel_deg": [mean, std], "perpendicular_deg": [mean, std]}``.

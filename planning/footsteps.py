@@ -355,7 +355,8 @@ def place_on_landing(
     """Both soles on the landing: heels ``landing_setback`` past its nosing, on the flight's line.
 
     The pair is centred where the line of ascent through ``walking_xy`` (the middle of the
-    last pair of soles, on the last tread's walking line) crosses the landing, not on the
+    last pair of soles: on the last tread's walking line unless that pair was shifted to
+    fit a winder's inner end) crosses the landing, not on the
     landing's centre: a spiral's landing is wider than the flight and its centre lies off
     the walking line, so stepping to it means a last step sideways (measured on this
     simulator: with a landing seen whole, 18 cm inwards, the robot fell on that step).
