@@ -173,18 +173,36 @@ def build_planes(points, idx, lab, num, origins, min_points):
     normals, offsets = orient(centroids, eigvecs, views, origins is not None)
     polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     eigvals = np.clip(eigvals, 0.0, None)
-    rms = np.sqrt(eigvals[:, 0]).tolist()
-    b, v, off = bounds.tolist(), vb.tolist(), offsets.tolist()
-    planes = [
+    rms = np.sqrt(eigvals[:, 0])
+    planes = planes_from_arrays(
+        members, bounds, normals, offsets, centroids, eigvals, rms, polygons, vb
+    )
+    return planes, labels
+
+
+def planes_from_arrays(
+    members: np.ndarray,
+    bounds: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    centroids: np.ndarray,
+    eigvals: np.ndarray,
+    rms: np.ndarray,
+    polygons: np.ndarray,
+    vb: np.ndarray,
+) -> list[Plane]:
+    """One :class:`Plane` per row of the batched arrays (plane ``k``'s inliers are
+    ``members[bounds[k]:bounds[k + 1]]``, its polygon ``polygons[vb[k]:vb[k + 1]]``)."""
+    b, v, off, r = bounds.tolist(), vb.tolist(), offsets.tolist(), rms.tolist()
+    return [
         Plane(
             normal=normals[k],
             offset=off[k],
             inliers=members[b[k] : b[k + 1]],
             centroid=centroids[k],
             eigenvalues=eigvals[k],
-            rms=rms[k],
+            rms=r[k],
             polygon=polygons[v[k] : v[k + 1]],
         )
         for k in range(len(off))
     ]
-    return planes, labels

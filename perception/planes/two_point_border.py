@@ -33,7 +33,13 @@ import numpy as np
 from numba import njit
 
 from perception.planes.base import Plane
-from perception.planes.scanline_planes import build_planes, hulls_xyz, orient, plane_arrays
+from perception.planes.scanline_planes import (
+    build_planes,
+    hulls_xyz,
+    orient,
+    plane_arrays,
+    planes_from_arrays,
+)
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_fit_kernels import trimmed_planes
 from perception.planes.two_point_refine import point_voxels
@@ -220,17 +226,7 @@ def border_fitted_planes(
     gap = np.einsum("ij,ij->i", normals, centroids) - offsets
     spread = np.einsum("ki,kij,kj->k", normals, covs, normals)
     rms = np.where(refit, np.sqrt(np.maximum(spread + gap**2, 0.0)), np.sqrt(eigvals[:, 0]))
-    b, v, off, r = bounds.tolist(), vb.tolist(), offsets.tolist(), rms.tolist()
-    planes = [
-        Plane(
-            normal=normals[k],
-            offset=off[k],
-            inliers=members[b[k] : b[k + 1]],
-            centroid=centroids[k],
-            eigenvalues=eigvals[k],
-            rms=r[k],
-            polygon=polygons[v[k] : v[k + 1]],
-        )
-        for k in range(len(off))
-    ]
+    planes = planes_from_arrays(
+        members, bounds, normals, offsets, centroids, eigvals, rms, polygons, vb
+    )
     return planes, labels
