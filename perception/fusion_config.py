@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from models.errors import ConfigError
+from models.validate import check_integer, check_range
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,37 +75,29 @@ class FusionConfig:
     this [m] (a clear culprit: the shorter, cut one)."""
 
     def __post_init__(self):
-        if not 0.0 < self.level_fraction < 0.5:
-            raise ConfigError("fusion.level_fraction", self.level_fraction, "in (0, 0.5)")
+        check_range(
+            "fusion.level_fraction", self.level_fraction, 0.0, 0.5, lo_open=True, hi_open=True
+        )
         for name in ("min_level_tolerance", "position_tolerance", "size_tolerance"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"fusion.{name}", v, "a finite number > 0 [m]")
-        if not 0.0 < self.yaw_tolerance_deg < 180.0:
-            raise ConfigError("fusion.yaw_tolerance_deg", self.yaw_tolerance_deg, "in (0, 180)")
-        if not 0.0 < self.partial_area_fraction <= 1.0:
-            raise ConfigError(
-                "fusion.partial_area_fraction", self.partial_area_fraction, "in (0, 1]"
+            check_range(
+                f"fusion.{name}", getattr(self, name), 0.0, math.inf, lo_open=True, unit="m"
             )
-        if not 0.0 < self.min_containment <= 1.0:
-            raise ConfigError("fusion.min_containment", self.min_containment, "in (0, 1]")
-        if not 0.0 <= self.depth_regularity < 1.0:
-            raise ConfigError("fusion.depth_regularity", self.depth_regularity, "in [0, 1)")
-        if isinstance(self.min_regular_treads, bool) or not (
-            isinstance(self.min_regular_treads, int) and self.min_regular_treads >= 1
-        ):
-            raise ConfigError("fusion.min_regular_treads", self.min_regular_treads, "an int >= 1")
-        m = self.mend_width_margin
-        if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
-            raise ConfigError("fusion.mend_width_margin", m, "a finite number >= 0 [m]")
-        for name in ("edge_tolerance", "neighbour_tolerance"):
-            e = getattr(self, name)
-            if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
-                raise ConfigError(f"fusion.{name}", e, "a finite number >= 0 [m]")
-        if not 0.0 <= self.misfit_factor <= 1.0:
-            raise ConfigError("fusion.misfit_factor", self.misfit_factor, "in [0, 1]")
-        if not 0.0 <= self.inconsistent_factor <= 1.0:
-            raise ConfigError("fusion.inconsistent_factor", self.inconsistent_factor, "in [0, 1]")
+        check_range(
+            "fusion.yaw_tolerance_deg",
+            self.yaw_tolerance_deg,
+            0.0,
+            180.0,
+            lo_open=True,
+            hi_open=True,
+        )
+        for name in ("partial_area_fraction", "min_containment"):
+            check_range(f"fusion.{name}", getattr(self, name), 0.0, 1.0, lo_open=True)
+        check_range("fusion.depth_regularity", self.depth_regularity, 0.0, 1.0, hi_open=True)
+        check_integer("fusion.min_regular_treads", self.min_regular_treads, 1)
+        for name in ("mend_width_margin", "edge_tolerance", "neighbour_tolerance"):
+            check_range(f"fusion.{name}", getattr(self, name), 0.0, math.inf, unit="m")
+        for name in ("misfit_factor", "inconsistent_factor"):
+            check_range(f"fusion.{name}", getattr(self, name), 0.0, 1.0)
         if not isinstance(self.complete_narrow, bool):
             raise ConfigError("fusion.complete_narrow", self.complete_narrow, "true or false")
 
