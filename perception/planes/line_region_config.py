@@ -9,9 +9,11 @@ geometry it uses is in :mod:`perception.planes.line_region_geometry`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from models.errors import ConfigError
+from models.validate import check_integer, check_range
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -51,8 +53,11 @@ class LineRegionConfig:
     """Regions with fewer points after trimming are discarded."""
 
     def __post_init__(self):
-        if self.median_size < 1 or self.median_size % 2 == 0:
-            raise ConfigError("line_region.median_size", self.median_size, "odd integer >= 1")
+        check_integer("line_region.median_size", self.median_size, 1)
+        if self.median_size % 2 == 0:
+            raise ConfigError(
+                "line_region.median_size", self.median_size, "must be an odd integer >= 1"
+            )
         for name in (
             "sigma_min",
             "jump_rel",
@@ -65,15 +70,10 @@ class LineRegionConfig:
             "max_k",
             "trim_k",
         ):
-            value = getattr(self, name)
-            if not value > 0:
-                raise ConfigError(f"line_region.{name}", value, "> 0")
-        if self.trim_iterations < 1:
-            raise ConfigError("line_region.trim_iterations", self.trim_iterations, ">= 1")
+            check_range(f"line_region.{name}", getattr(self, name), 0.0, math.inf, lo_open=True)
+        check_integer("line_region.trim_iterations", self.trim_iterations, 1)
         for name in ("min_segment_points", "seed_min_points", "min_region_points"):
-            value = getattr(self, name)
-            if value < 2:
-                raise ConfigError(f"line_region.{name}", value, "integer >= 2")
+            check_integer(f"line_region.{name}", getattr(self, name), 2)
 
 
 __all__ = ["LineRegionConfig"]

@@ -62,6 +62,7 @@ graphs up to 200 nodes or if ARPACK does not converge), so results are determini
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from dataclasses import dataclass
 
@@ -69,6 +70,7 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 
 from models.errors import ConfigError, PointCloudError
+from models.validate import check_integer, check_range
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation, make_plane
 from perception.planes.line_region_geometry import (
@@ -156,8 +158,11 @@ class NCutsConfig:
     """Seed of the eigensolver's starting vectors."""
 
     def __post_init__(self):
-        if self.normal_window < 3 or self.normal_window % 2 == 0:
-            raise ConfigError("ncuts.normal_window", self.normal_window, "odd integer >= 3")
+        check_integer("ncuts.normal_window", self.normal_window, 3)
+        if self.normal_window % 2 == 0:
+            raise ConfigError(
+                "ncuts.normal_window", self.normal_window, "must be an odd integer >= 3"
+            )
         for name in (
             "jump_rel",
             "depth_scale",
@@ -166,9 +171,9 @@ class NCutsConfig:
             "sigma_min",
             "fit_k",
             "trim_k",
+            "bias_k",
         ):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"ncuts.{name}", getattr(self, name), "> 0")
+            check_range(f"ncuts.{name}", getattr(self, name), 0.0, math.inf, lo_open=True)
         for name, low in (
             ("radius", 1),
             ("superpixel_size", 2),
@@ -180,22 +185,31 @@ class NCutsConfig:
             ("min_plane_points", 3),
             ("fit_erosion", 0),
         ):
-            if getattr(self, name) < low:
-                raise ConfigError(f"ncuts.{name}", getattr(self, name), f"integer >= {low}")
-        if not (np.isfinite(self.noise_per_depth2) and self.noise_per_depth2 >= 0):
-            raise ConfigError("ncuts.noise_per_depth2", self.noise_per_depth2, ">= 0 [1/m]")
-        if not 0 <= self.outlier_frac < 0.5:
-            raise ConfigError("ncuts.outlier_frac", self.outlier_frac, "in [0, 0.5)")
-        if not 0 < self.hv_angle_deg < 45:
-            raise ConfigError("ncuts.hv_angle_deg", self.hv_angle_deg, "in (0, 45) deg")
-        if not self.merge_rms_growth >= 1:
-            raise ConfigError("ncuts.merge_rms_growth", self.merge_rms_growth, ">= 1")
-        if not self.bias_k > 0:
-            raise ConfigError("ncuts.bias_k", self.bias_k, "> 0")
-        if not 0 < self.normal_agree_deg <= 90:
-            raise ConfigError("ncuts.normal_agree_deg", self.normal_agree_deg, "in (0, 90] deg")
-        if not 0 < self.merge_angle_deg < 90:
-            raise ConfigError("ncuts.merge_angle_deg", self.merge_angle_deg, "in (0, 90) deg")
+            check_integer(f"ncuts.{name}", getattr(self, name), low)
+        check_range("ncuts.noise_per_depth2", self.noise_per_depth2, 0.0, math.inf, unit="1/m")
+        check_range("ncuts.outlier_frac", self.outlier_frac, 0.0, 0.5, hi_open=True)
+        check_range(
+            "ncuts.hv_angle_deg",
+            self.hv_angle_deg,
+            0.0,
+            45.0,
+            lo_open=True,
+            hi_open=True,
+            unit="deg",
+        )
+        check_range("ncuts.merge_rms_growth", self.merge_rms_growth, 1.0, math.inf)
+        check_range(
+            "ncuts.normal_agree_deg", self.normal_agree_deg, 0.0, 90.0, lo_open=True, unit="deg"
+        )
+        check_range(
+            "ncuts.merge_angle_deg",
+            self.merge_angle_deg,
+            0.0,
+            90.0,
+            lo_open=True,
+            hi_open=True,
+            unit="deg",
+        )
 
 
 def segment(cloud: PointCloud, config: NCutsConfig | None = None) -> Segmentation:

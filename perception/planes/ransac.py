@@ -14,6 +14,7 @@ None of the thresholds comes from a paper; defaults are ours.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -22,7 +23,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from models.errors import ConfigError
+from models.validate import check_integer, check_range
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation, fit_plane, labels_from_planes, make_plane
 
@@ -51,13 +52,12 @@ class RansacConfig:
 
     def __post_init__(self):
         for name in ("distance_threshold", "component_distance"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"ransac.{name}", getattr(self, name), "> 0")
+            check_range(
+                f"ransac.{name}", getattr(self, name), 0.0, math.inf, lo_open=True, unit="m"
+            )
         for name in ("iterations", "max_planes", "score_points"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"ransac.{name}", getattr(self, name), ">= 1")
-        if self.min_inliers < 3:
-            raise ConfigError("ransac.min_inliers", self.min_inliers, ">= 3")
+            check_integer(f"ransac.{name}", getattr(self, name), 1)
+        check_integer("ransac.min_inliers", self.min_inliers, 3)
 
 
 def best_plane(
