@@ -28,7 +28,12 @@ import math
 
 import numpy as np
 
-from models.geometry import Tread, polygon_area, wrap_angle  # re-exported (fusion)
+from models.geometry import (
+    Tread,
+    counter_clockwise,
+    polygon_area,
+    wrap_angle,
+)  # re-exported (fusion)
 
 
 def pair_offsets(lower: Tread, upper: Tread) -> tuple[float, float]:
@@ -69,9 +74,7 @@ def centre_fits(lower: Tread, upper: Tread, going: float, tolerance: float) -> b
 
 def clip_convex(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
     """Intersection of two convex xy polygons (Sutherland-Hodgman), (K, 2) [m]."""
-    ccw = np.sum(clip[:, 0] * np.roll(clip[:, 1], -1) - np.roll(clip[:, 0], -1) * clip[:, 1])
-    if ccw < 0:
-        clip = clip[::-1]
+    clip = counter_clockwise(clip)  # the side test below needs the inside on the left
     out = [tuple(p) for p in subject]
     for a, b in zip(clip, np.roll(clip, -1, axis=0), strict=True):
         if not out:
