@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from perception.planes.base import Plane
+from perception.stairs_kernels import monotone_chain, outline_edges
 
 # ---------------------------------------------------------------- 2D polygon helpers
 
@@ -30,22 +31,7 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
             return pts[ConvexHull(pts).vertices]  # counter-clockwise in 2-D
         except (QhullError, ValueError):
             pass
-    srt = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()
-    return np.array(_chain(srt)[:-1] + _chain(srt[::-1])[:-1])
-
-
-def _chain(srt: list) -> list:
-    """One half of Andrew's monotone chain over points sorted along x (cross inlined)."""
-    out: list = []
-    for p in srt:
-        px, py = p
-        while len(out) >= 2:
-            (ox, oy), (ax, ay) = out[-2], out[-1]
-            if (ax - ox) * (py - oy) - (ay - oy) * (px - ox) > 1e-15:
-                break
-            out.pop()
-        out.append(p)
-    return out
+    return pts[monotone_chain(pts)]
 
 
 # ---------------------------------------------------------------- intermediate records
@@ -149,37 +135,22 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
     count = np.array([len(p) for p in polys])
     start = np.zeros(L, dtype=np.intp)
     np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate(polys)
-    nxt = np.arange(1, len(V) + 1)
-    nxt[start + count - 1] = start
-    W = V[nxt]
-    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
-    if area.min() < 0:
-        # Clockwise outlines: reverse them in the batch (same vertices, so no new repeats).
-        order = np.arange(len(V))
-        for k in np.flatnonzero(area < 0).tolist():
-            lo, hi = start[k], start[k] + count[k]
-            order[lo:hi] = order[lo:hi][::-1]
-            levels[k]._poly, levels[k]._list = polys[k][::-1], None
-        V = V[order]
-        W = V[nxt]
-    E = W - V
-    length = np.hypot(E[:, 0], E[:, 1])
+    # One compiled pass (perception.stairs_kernels): clockwise outlines are taken in
+    # reverse order (same vertices, so no new repeats).
+    flip, E, length, N, dented = outline_edges(np.concatenate(polys), start, count)
+    for k in np.flatnonzero(flip).tolist():
+        levels[k]._poly, levels[k]._list = polys[k][::-1], None
     if length.min() < 1e-9:  # repeated vertices (rare)
         return _prepare_each(levels)
     # Reflex vertices (an outline projected onto a tilted plane may dent by a fraction of
     # a millimetre): those outlines become their convex hulls, as the gaps need.
-    En = E[nxt]
-    reflex = E[:, 0] * En[:, 1] - E[:, 1] * En[:, 0] < -1e-12 * length * length[nxt]
-    if reflex.any():
-        for k in np.flatnonzero(np.logical_or.reduceat(reflex, start)).tolist():
+    if dented.any():
+        for k in np.flatnonzero(dented).tolist():
             hull = convex_hull_xy(levels[k].poly)
             if len(hull) >= 3:
                 levels[k]._poly, levels[k]._list = hull, None
         return prepare_outlines(levels, convex=True) if not convex else _prepare_each(levels)
-    N = np.empty_like(E)
-    N[:, 0], N[:, 1] = E[:, 1] / length, -E[:, 0] / length
-    bounds = np.append(start, len(V)).tolist()
+    bounds = np.append(start, len(E)).tolist()
     for k, lv in enumerate(levels):
         lo, hi = bounds[k], bounds[k + 1]
         lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
