@@ -120,4 +120,81 @@ def outline_edges(V, start, count):
     return flip, E, length, N, dented
 
 
-__all__ = ["monotone_chain", "outline_edges"]
+@njit(cache=True, error_model="numpy")
+def support_gaps(V, N, ang, phi, start, count):
+    """Separations of every outline from every other's edges, and widths across own edges.
+
+    The sorted support-vertex search of :func:`perception.stairs_outline.gaps_and_extents`
+    (see there), done per (outline ``b``, edge ``e``) pair instead of by numpy's global
+    ``argsort`` / ``searchsorted`` / gathers, with the same keys (``8 b + ang``, queries
+    ``8 b + phi``: blocks of outlines, ascending angles), the same tie order (equal keys
+    by vertex index, as the stable sort) and the same separation
+    ``N_e . V_far - N_e . V_e``.
+
+    Args:
+        V: Vertices (n, 2) [m] of counter-clockwise convex outlines, concatenated.
+        N: Unit outward normal (n, 2) of edge ``i`` (from vertex ``i``).
+        ang: Angle of each normal in [0, 2 pi) [rad].
+        phi: Angle of each reversed normal, ``(ang + pi) % 2 pi`` [rad].
+        start, count: First vertex and number of vertices of each outline.
+
+    Returns:
+        ``(G (L, L), own (n,))``: ``G[a, b]``, the largest separation of outline ``b``
+        beyond the edges of ``a`` [m] (numpy's ``maximum.reduceat``, NaN propagating);
+        ``own[i]``, the width of edge ``i``'s outline across that edge [m].
+    """
+    n, L = V.shape[0], start.shape[0]
+    level = np.empty(n, dtype=np.intp)
+    nxt = np.empty(n, dtype=np.intp)
+    sup = np.empty(n)
+    key = np.empty(n)
+    for k in range(L):
+        lo, c = start[k], count[k]
+        for i in range(lo, lo + c):
+            level[i] = k
+            nxt[i] = i + 1 if i + 1 < lo + c else lo
+            sup[i] = N[i, 0] * V[i, 0] + N[i, 1] * V[i, 1]
+            key[i] = k * 8.0 + ang[i]
+    # Each outline's edges by ascending key, equal keys by index (insertion sort: stable).
+    srt = np.arange(n)
+    for k in range(L):
+        lo, c = start[k], count[k]
+        for i in range(lo + 1, lo + c):
+            cur = srt[i]
+            j = i - 1
+            while j >= lo and key[srt[j]] > key[cur]:
+                srt[j + 1] = srt[j]
+                j -= 1
+            srt[j + 1] = cur
+    G = np.empty((L, L))
+    own = np.empty(n)
+    for e in range(n):
+        a = level[e]
+        for b in range(L):
+            lo, c = start[b], count[b]
+            q = b * 8.0 + phi[e]
+            # First sorted position of the block with key > q (searchsorted, side right).
+            left, right = lo, lo + c
+            while left < right:
+                mid = (left + right) // 2
+                if key[srt[mid]] > q:
+                    right = mid
+                else:
+                    left = mid + 1
+            p = left - 1
+            if p < lo:  # below the block's first key: wrap to its last
+                p = lo + c - 1
+            f = nxt[srt[p]]
+            v = N[e, 0] * V[f, 0] + N[e, 1] * V[f, 1] - sup[e]
+            if b == a:
+                own[e] = -v
+            if e == start[a]:
+                G[a, b] = v
+            else:
+                g = G[a, b]
+                if not (g >= v or g != g):  # numpy.maximum: NaN propagates
+                    G[a, b] = v
+    return G, own
+
+
+__all__ = ["monotone_chain", "outline_edges", "support_gaps"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from perception.planes.base import Plane
-from perception.stairs_kernels import monotone_chain, outline_edges
+from perception.stairs_kernels import monotone_chain, outline_edges, support_gaps
 
 # ---------------------------------------------------------------- 2D polygon helpers
 
@@ -189,7 +189,8 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     monotonically, and the vertex after edge ``k`` is the farthest for every direction
     between normals ``k`` and ``k + 1``, so one sorted search over all levels' normal
     angles finds it (E x L look-ups instead of the E x V product of
-    :func:`gaps_and_extents_dense`; the same values).
+    :func:`gaps_and_extents_dense`; the same values), compiled in
+    :func:`perception.stairs_kernels.support_gaps`.
     """
     L = len(levels)
     count = np.array([len(lv.poly) for lv in levels])
@@ -197,28 +198,11 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     np.cumsum(count[:-1], out=start[1:])
     V = np.concatenate([lv.poly for lv in levels])
     N = np.concatenate([lv.normals for lv in levels])
-    n = len(V)
-    sup = N[:, 0] * V[:, 0] + N[:, 1] * V[:, 1]  # vertex k lies on edge k
-    nxt = np.arange(1, n + 1)
-    nxt[start + count - 1] = start
     two_pi = 2.0 * np.pi
-    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi
-    level = np.repeat(np.arange(L), count)
-    key = level * 8.0 + ang  # levels in blocks (8 > 2 pi), angles ascending within
-    order = np.argsort(key, kind="stable")
-    # Direction -n_e of every edge e against every level b, queried in sorted order.
-    phi = (ang + np.pi) % two_pi
-    ps = np.argsort(phi, kind="stable")
-    q = np.arange(L)[:, None] * 8.0 + phi[ps][None, :]  # (L, E), ascending row-major
-    pos = np.searchsorted(key[order], q.ravel(), side="right").reshape(L, n) - 1
-    lo = start[:, None]
-    pos = np.where(pos < lo, lo + count[:, None] - 1, pos)  # below the block's first: wrap
-    far = nxt[order][pos]  # (L, E): each level's vertex farthest against n_e
-    proj = N[ps, 0] * V[:, 0][far] + N[ps, 1] * V[:, 1][far] - sup[ps]
-    MT = np.empty((n, L))
-    MT[ps] = proj.T
-    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
-    own = -MT[np.arange(n), level]  # widths across own edges
+    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi  # numpy's arctan2, as before the kernel
+    phi = (ang + np.pi) % two_pi  # the direction -n_e of every edge
+    # The searches and separations in one compiled loop (perception.stairs_kernels).
+    GT, own = support_gaps(V, N, ang, phi, start, count)
     narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
     return np.maximum(GT, GT.T), narrow, longest
 

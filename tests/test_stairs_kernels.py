@@ -84,3 +84,53 @@ def test_outline_edges_equal_the_numpy_batch():
     assert N.tobytes() == N_ref.tobytes()
     np.testing.assert_array_equal(dented, np.logical_or.reduceat(reflex, start))
     assert dented.any() and not dented.all()
+
+
+def _gaps_reference(V, N, start, count):
+    """The numpy sorted support-vertex search the kernel replaced: (G, own)."""
+    L, n = len(start), len(V)
+    sup = N[:, 0] * V[:, 0] + N[:, 1] * V[:, 1]
+    nxt = np.arange(1, n + 1)
+    nxt[start + count - 1] = start
+    two_pi = 2.0 * np.pi
+    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi
+    level = np.repeat(np.arange(L), count)
+    key = level * 8.0 + ang
+    order = np.argsort(key, kind="stable")
+    phi = (ang + np.pi) % two_pi
+    ps = np.argsort(phi, kind="stable")
+    q = np.arange(L)[:, None] * 8.0 + phi[ps][None, :]
+    pos = np.searchsorted(key[order], q.ravel(), side="right").reshape(L, n) - 1
+    lo = start[:, None]
+    pos = np.where(pos < lo, lo + count[:, None] - 1, pos)
+    far = nxt[order][pos]
+    proj = N[ps, 0] * V[:, 0][far] + N[ps, 1] * V[:, 1][far] - sup[ps]
+    MT = np.empty((n, L))
+    MT[ps] = proj.T
+    return np.maximum.reduceat(MT, start, axis=0), -MT[np.arange(n), level], ang, phi
+
+
+def test_support_gaps_equal_the_numpy_search():
+    """Separations and own widths equal numpy's argsort / searchsorted version (exact) on
+    random convex outlines, including axis-aligned boxes (equal normal angles across
+    outlines, ties in the sorted search)."""
+    from perception.stairs_kernels import support_gaps
+
+    rng = np.random.default_rng(2)
+    polys = []
+    for i, pts in enumerate(_random_point_sets(rng, 40)):
+        poly = _hull_reference(pts)
+        if i % 4 == 0:  # a box
+            (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
+            poly = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        if len(poly) >= 3:
+            polys.append(poly)
+    count = np.array([len(p) for p in polys])
+    start = np.zeros(len(polys), dtype=np.intp)
+    np.cumsum(count[:-1], out=start[1:])
+    V = np.concatenate(polys)
+    _, _, _, N, _ = outline_edges(V, start, count)
+    G_ref, own_ref, ang, phi = _gaps_reference(V, N, start, count)
+    G, own = support_gaps(V, N, ang, phi, start, count)
+    assert G.tobytes() == G_ref.tobytes()
+    assert own.tobytes() == own_ref.tobytes()
