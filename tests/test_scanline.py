@@ -464,6 +464,34 @@ def test_valid_points_are_the_finite_ones_in_row_major_order():
     assert all(len(a) == 0 for a in empty)
 
 
+def test_valid_centred_is_valid_points_then_numpy_centring_bitwise():
+    """valid_centred = valid_points, then ``v -= v.mean()`` (numpy's pairwise mean), to the
+    bit (atol 0), and the image-to-point map; on a cloud with 40 % holes and on numpy's
+    pairwise block sizes (7, 8, 128, 129 and 1000 valid points)."""
+    from perception.planes.scanline_lines import valid_centred, valid_points
+
+    rng = np.random.default_rng(11)
+    cols = 13
+    for n_valid in (7, 8, 128, 129, 1000, None):
+        pts = rng.normal(size=(cols * 160, 3)) * 3.0 + 1.5
+        if n_valid is None:
+            pts[rng.random(len(pts)) < 0.4] = np.nan
+        else:
+            pts[rng.permutation(len(pts))[n_valid:]] = np.nan
+        idx, row, col, x, y, z = valid_points(pts, cols)
+        for v in (x, y, z):
+            v -= v.mean()
+        got = valid_centred(pts, cols)
+        for a, b in zip(got[:6], (idx, row, col, x, y, z), strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=f"{n_valid} valid points")
+            assert a.dtype == b.dtype
+        expected_where = np.full(len(pts), -1)
+        expected_where[idx] = np.arange(len(idx))
+        np.testing.assert_array_equal(got[6], expected_where)
+    empty = valid_centred(np.full((2 * cols, 3), np.nan), cols)
+    assert all(len(a) == 0 for a in empty[:6]) and np.all(empty[6] == -1)
+
+
 def test_plane_arrays_with_labels_in_any_order():
     from perception.planes.scanline_planes import plane_arrays
 
@@ -547,7 +575,10 @@ def test_border_passes_match_a_reference_over_all_points():
     assert num >= 3
     normals, offsets, _, floored = region_planes(region_moments(m, label, num), cfg.sigma_floor)
     thr = cfg.trim_factor * floored
-    args = (x, y, z, idx, col, cols, st, en, m, label, num, cfg.trim_factor, cfg.sigma_floor)
+    where = np.full(len(cloud.points), -1, np.int32)
+    where[idx] = np.arange(len(idx))
+    args = (x, y, z, idx, col, cols, where, st, en, m, label, num, cfg.trim_factor)
+    args += (cfg.sigma_floor,)
     trimmed = refine_points(*args, cfg.gap_distance, 0)
     dist = np.full(len(x), np.inf)
     for p in np.flatnonzero(trimmed >= 0):

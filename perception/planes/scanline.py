@@ -62,7 +62,7 @@ import numpy as np
 from models.errors import ConfigError, PointCloudError
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
-from perception.planes.scanline_lines import extract_lines, valid_points
+from perception.planes.scanline_lines import extract_lines, valid_centred
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import merge, reassign, refine_points
 from perception.planes.scanline_regions import grow, neighbours, seeds
@@ -177,10 +177,8 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     t0 = time.perf_counter()
     pts = np.ascontiguousarray(cloud.points)  # one compiled layout for the kernels
     cols = cloud.shape[1]
-    idx, row, col, x, y, z = valid_points(pts, cols)
     # Centred coordinates: less cancellation in moment-based fits.
-    for v in (x, y, z):
-        v -= v.mean() if len(v) else 0.0
+    idx, row, col, x, y, z, where = valid_centred(pts, cols)
 
     def empty():
         labels = np.full(len(cloud), -1, np.int32)
@@ -228,6 +226,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         idx,
         col,
         cols,
+        where,
         st,
         en,
         m,

@@ -200,13 +200,19 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor):
 
 @njit(cache=True, error_model="numpy")
 def refine_points(
-    x, y, z, idx, col, cols, st, en, m, label, num, trim_factor, sigma_floor, gap, passes
+    x, y, z, idx, col, cols, where, st, en, m, label, num, trim_factor, sigma_floor, gap, passes
 ):
     """Per-valid-point labels (-1: none): trim far points, then grow plane borders.
+
+    Each border pass reads the labels of the previous one (Jacobi style) and writes only
+    the points whose label or distance changes, from a list of changes, instead of copying
+    all the labels and distances twice per pass.
 
     Args:
         x, y, z: Valid points [m]; ``idx`` their row-major image index, ``col`` their column.
         cols: Image width [px].
+        where: The valid point at each cloud index, -1 for none (at least ``idx[-1] + 1``
+            entries; from :func:`perception.planes.scanline_lines.valid_centred`).
         st, en, m, label, num: Segments, their moments and region labels.
         trim_factor, sigma_floor, gap, passes: ``trim_factor``, ``sigma_floor``,
             ``gap_distance`` [m] and ``border_passes`` of the config.
@@ -229,20 +235,22 @@ def refine_points(
             if d <= thr[k]:
                 lab[p], dist[p] = k, d
         is_end[st[i]], is_end[en[i] - 1] = True, True
-    where = np.full(idx[-1] + cols + 1, -1, np.int32)
-    for p in range(npts):
-        where[idx[p]] = p
     gap2 = gap * gap
-    new_k, new_d = lab.copy(), dist.copy()
+    nw = len(where)
+    chg_p = np.empty(npts, np.int64)
+    chg_k = np.empty(npts, np.int64)
+    chg_d = np.empty(npts)
     for _ in range(passes):
+        nc = 0
         for p in range(npts):
             if lab[p] >= 0 and not is_end[p]:
                 continue
             bk, bd = lab[p], dist[p]
+            changed = False
             for o in range(4):
                 off = 1 if o == 0 else (-1 if o == 1 else (cols if o == 2 else -cols))
                 qi = idx[p] + off
-                if qi < 0 or qi >= len(where):
+                if qi < 0 or qi >= nw:
                     continue
                 if o < 2 and not (0 <= col[p] + off < cols):
                     continue
@@ -260,6 +268,10 @@ def refine_points(
                 )
                 if d <= thr[k] and d < bd:
                     bk, bd = k, d
-            new_k[p], new_d[p] = bk, bd
-        lab[:], dist[:] = new_k, new_d
+                    changed = True
+            if changed:
+                chg_p[nc], chg_k[nc], chg_d[nc] = p, bk, bd
+                nc += 1
+        for c in range(nc):
+            lab[chg_p[c]], dist[chg_p[c]] = chg_k[c], chg_d[c]
     return lab
