@@ -125,11 +125,12 @@ def support_gaps(V, N, ang, phi, start, count):
     """Separations of every outline from every other's edges, and widths across own edges.
 
     The sorted support-vertex search of :func:`perception.stairs_outline.gaps_and_extents`
-    (see there), done per (outline ``b``, edge ``e``) pair instead of by numpy's global
-    ``argsort`` / ``searchsorted`` / gathers, with the same keys (``8 b + ang``, queries
-    ``8 b + phi``: blocks of outlines, ascending angles), the same tie order (equal keys
-    by vertex index, as the stable sort) and the same separation
-    ``N_e . V_far - N_e . V_e``.
+    (see there) with the same keys (``8 b + ang``, queries ``8 b + phi``: blocks of
+    outlines, ascending angles), the same tie order (equal keys by vertex index, as
+    numpy's stable sort), the same separation ``N_e . V_far - N_e . V_e`` and the same
+    reductions (in edge order, NaN propagating, as ``numpy.maximum.reduceat``). Instead of
+    numpy's global ``searchsorted``, each outline's sorted keys are walked once by the
+    queries in ascending order (``8 b + phi`` rises with ``phi``): one pass per outline.
 
     Args:
         V: Vertices (n, 2) [m] of counter-clockwise convex outlines, concatenated.
@@ -140,22 +141,18 @@ def support_gaps(V, N, ang, phi, start, count):
 
     Returns:
         ``(G (L, L), own (n,))``: ``G[a, b]``, the largest separation of outline ``b``
-        beyond the edges of ``a`` [m] (numpy's ``maximum.reduceat``, NaN propagating);
-        ``own[i]``, the width of edge ``i``'s outline across that edge [m].
+        beyond the edges of ``a`` [m]; ``own[i]``, the width of edge ``i``'s outline
+        across that edge [m].
     """
     n, L = V.shape[0], start.shape[0]
-    level = np.empty(n, dtype=np.intp)
-    nxt = np.empty(n, dtype=np.intp)
     sup = np.empty(n)
     key = np.empty(n)
     for k in range(L):
-        lo, c = start[k], count[k]
-        for i in range(lo, lo + c):
-            level[i] = k
-            nxt[i] = i + 1 if i + 1 < lo + c else lo
+        for i in range(start[k], start[k] + count[k]):
             sup[i] = N[i, 0] * V[i, 0] + N[i, 1] * V[i, 1]
             key[i] = k * 8.0 + ang[i]
-    # Each outline's edges by ascending key, equal keys by index (insertion sort: stable).
+    # Each outline's edges by ascending key, equal keys by index (insertion sort: stable),
+    # with the vertex after each edge (the support vertex of the directions up to the next).
     srt = np.arange(n)
     for k in range(L):
         lo, c = start[k], count[k]
@@ -166,34 +163,39 @@ def support_gaps(V, N, ang, phi, start, count):
                 srt[j + 1] = srt[j]
                 j -= 1
             srt[j + 1] = cur
+    skey = np.empty(n)
+    far = np.empty((n, 2))
+    for k in range(L):
+        lo, hi = start[k], start[k] + count[k]
+        for i in range(lo, hi):
+            s = srt[i]
+            f = s + 1 if s + 1 < hi else lo
+            skey[i], far[i, 0], far[i, 1] = key[s], V[f, 0], V[f, 1]
+    ps = np.argsort(phi, kind="mergesort")
+    M = np.empty((L, n))  # M[b, e]: separation of outline b beyond edge e
+    for b in range(L):
+        lo, hi = start[b], start[b] + count[b]
+        p = lo  # first sorted position with key > the query (searchsorted, side right)
+        for t in range(n):
+            e = ps[t]
+            q = b * 8.0 + phi[e]
+            while p < hi and skey[p] <= q:
+                p += 1
+            f = p - 1 if p > lo else hi - 1  # below the block's first key: wrap to its last
+            M[b, e] = N[e, 0] * far[f, 0] + N[e, 1] * far[f, 1] - sup[e]
     G = np.empty((L, L))
     own = np.empty(n)
-    for e in range(n):
-        a = level[e]
+    for a in range(L):
+        lo, hi = start[a], start[a] + count[a]
         for b in range(L):
-            lo, c = start[b], count[b]
-            q = b * 8.0 + phi[e]
-            # First sorted position of the block with key > q (searchsorted, side right).
-            left, right = lo, lo + c
-            while left < right:
-                mid = (left + right) // 2
-                if key[srt[mid]] > q:
-                    right = mid
-                else:
-                    left = mid + 1
-            p = left - 1
-            if p < lo:  # below the block's first key: wrap to its last
-                p = lo + c - 1
-            f = nxt[srt[p]]
-            v = N[e, 0] * V[f, 0] + N[e, 1] * V[f, 1] - sup[e]
-            if b == a:
-                own[e] = -v
-            if e == start[a]:
-                G[a, b] = v
-            else:
-                g = G[a, b]
+            g = M[b, lo]
+            for e in range(lo + 1, hi):
+                v = M[b, e]
                 if not (g >= v or g != g):  # numpy.maximum: NaN propagates
-                    G[a, b] = v
+                    g = v
+            G[a, b] = g
+        for e in range(lo, hi):
+            own[e] = -M[a, e]
     return G, own
 
 
