@@ -61,9 +61,16 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
         if len(g) == 1:
             clusters.append(g)
             continue
+        # A height group is a run of consecutive planes: its gaps are one block of G, read
+        # as lists (pairs in row-major order, as numpy's argwhere gave them).
+        lo, hi = g[0], g[-1] + 1
+        block = G[lo:hi, lo:hi].tolist()
         parent = {i: i for i in g}
-        for a, b in np.argwhere(np.triu(G[np.ix_(g, g)] <= cfg.merge_gap, 1)).tolist():
-            parent[_find(parent, g[b])] = _find(parent, g[a])
+        for a in range(len(g)):
+            row = block[a]
+            for b in range(a + 1, len(g)):
+                if row[b] <= cfg.merge_gap:
+                    parent[_find(parent, g[b])] = _find(parent, g[a])
         found: dict[int, list[int]] = {}
         for i in g:
             found.setdefault(_find(parent, i), []).append(i)
