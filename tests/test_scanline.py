@@ -251,6 +251,36 @@ def test_closed_form_fits_match_lapack():
         np.testing.assert_allclose(r[9], np.sqrt(w[0] + w[1]), atol=1e-6)
 
 
+def test_hull_matches_qhull_on_noisy_edges_and_grids():
+    """The octagon + quickhull-step prefilter keeps every hull vertex: rotated rectangles
+    whose edges are noisy in the plane (most points near the hull, like tread edges) and
+    an exact grid (collinear boundary points, ties in both in-plane axes) give Qhull's
+    polygon (vertices to 1e-12 m, same cyclic counter-clockwise order)."""
+    from perception.planes.base import hull_polygon
+    from perception.planes.scanline_planes import hull
+
+    rng = np.random.default_rng(12)
+    normal = np.array([0.0, 0.0, 1.0])
+    clouds = []
+    for k in range(8):
+        n = [300, 3000][k % 2]
+        a = rng.uniform(0, np.pi)
+        uv = rng.uniform(-1, 1, size=(n, 2)) * [1.0, 0.3]
+        edge = rng.random(n) < 0.5  # half the points on the edges, 1 cm noise
+        uv[edge, 1] = np.sign(uv[edge, 1]) * 0.3 + rng.normal(scale=0.01, size=edge.sum())
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        clouds.append(np.c_[uv @ rot.T + [3.0, -2.0], rng.normal(scale=0.003, size=n)])
+    g = np.arange(12.0) * 0.05
+    clouds.append(np.c_[np.repeat(g, 12), np.tile(g, 12), np.zeros(144)])
+    for k, pts in enumerate(clouds):
+        offset = float(normal @ pts.mean(axis=0))
+        mine = hull(pts, np.arange(len(pts)), normal, offset)
+        ref = hull_polygon(pts, normal, offset)
+        assert len(mine) == len(ref), (k, len(mine), len(ref))
+        start = int(np.argmin(np.linalg.norm(ref - mine[0], axis=1)))
+        np.testing.assert_allclose(np.roll(ref, -start, axis=0), mine, atol=1e-12, err_msg=k)
+
+
 def test_hull_matches_qhull():
     from scipy.spatial import ConvexHull
 

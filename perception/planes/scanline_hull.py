@@ -4,12 +4,14 @@ The polygon :func:`perception.planes.base.hull_polygon` computes (with Qhull), f
 planes of a segmentation in one compiled call: Andrew's monotone chain (Andrew 1979) on
 the points left after discarding those strictly inside the octagon of the extreme points
 in 8 directions (Akl & Toussaint 1978) of all the points (its vertices are points of the
-set, so the hull is exact). The in-plane coordinates are computed once per point, in the
-octagon pass, and kept for the inside test (without loop-carried state, SIMD code) and
-the gather of the survivors (about an eighth of the points, those near straight noisy
-edges), which are sorted. Like Qhull's 2-D hull it is counter-clockwise and has no
-collinear vertices (its first vertex may differ); when all projected points are collinear
-the polygon is their two extreme points along the first in-plane axis, as in
+set, so the hull is exact), and then those strictly inside the octagon refined by one
+quickhull step per edge (:func:`_quickhull_step`). The in-plane coordinates are computed
+once per point, in the octagon pass, and kept for the inside test (without loop-carried
+state, SIMD code) and the gather of the survivors (about an eighth of the points, those
+near straight noisy edges; a fifth of them are left after the quickhull step), which are
+sorted. Like Qhull's 2-D hull it is counter-clockwise and has no collinear vertices (its
+first vertex may differ); when all projected points are collinear the polygon is their two
+extreme points along the first in-plane axis, as in
 :func:`perception.planes.base.hull_polygon`. Used by
 :mod:`perception.planes.scanline_planes` and the two-point border refit.
 """
@@ -44,6 +46,57 @@ def hull(points, members, normal, offset):
     bounds = np.zeros(2, np.int64)
     bounds[1] = n
     return hulls_xyz(X, Y, Z, bounds, normals, offsets)[0]  # one compiled hull_xyz
+
+
+@njit(cache=True, error_model="numpy")
+def _quickhull_step(uv, keep, nk, ou, ov, margin):
+    """Discard the survivors strictly inside the octagon refined by one quickhull step.
+
+    One step of quickhull (Eddy 1977, "A new convex hull algorithm for planar sets", ACM
+    TOMS 3(4)) on each edge of the octagon (vertices ``ou, ov`` counter-clockwise): the
+    survivor farthest outside the edge is extreme in the edge's outward normal direction,
+    so it is a point of the hull lying between the edge's two vertices in counter-clockwise
+    order. The octagon with these points inserted (up to 16 vertices, all points of the set)
+    lies inside the hull, and a survivor strictly inside all its edges (by the same
+    ``margin`` [m^2] as the octagon) is strictly inside the hull: not a hull vertex. On the
+    bench sweeps this keeps about one survivor in five, so the sort and the chain that
+    follow handle about 1 000 points per sweep instead of 5 000. The survivors left are
+    compacted in place in their order; returns their number.
+    """
+    pu, pv = np.empty(16), np.empty(16)
+    nv = 0
+    for k in range(8):
+        pu[nv], pv[nv] = ou[k], ov[k]
+        nv += 1
+        du, dv = ou[(k + 1) % 8] - ou[k], ov[(k + 1) % 8] - ov[k]
+        if du == 0.0 and dv == 0.0:
+            continue
+        a, b, c = -dv, du, du * ov[k] - dv * ou[k]  # inside: a u + b v > c
+        best, tb = 0.0, -1
+        for t in range(nk):
+            w = c - (a * uv[t, 0] + b * uv[t, 1])  # > 0: outside the edge
+            if w > best:
+                best, tb = w, t
+        if tb >= 0:
+            pu[nv], pv[nv] = uv[tb, 0], uv[tb, 1]
+            nv += 1
+    A, B, C = np.zeros(16), np.zeros(16), np.full(16, -np.inf)
+    for k in range(nv):
+        du, dv = pu[(k + 1) % nv] - pu[k], pv[(k + 1) % nv] - pv[k]
+        if du == 0.0 and dv == 0.0:
+            continue
+        A[k], B[k], C[k] = -dv, du, du * pv[k] - dv * pu[k] + margin
+    out = 0
+    for t in range(nk):
+        u, v = uv[t, 0], uv[t, 1]
+        inside = True
+        for k in range(16):
+            inside &= A[k] * u + B[k] * v > C[k]
+        if not inside:
+            keep[out] = keep[t]
+            uv[out, 0], uv[out, 1] = u, v
+            out += 1
+    return out
 
 
 @njit(cache=True, error_model="numpy")
@@ -158,6 +211,8 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
             keep[nk] = t
             uv[nk, 0], uv[nk, 1] = U[t], V[t]
             nk += 1
+    if edges >= 3:
+        nk = _quickhull_step(uv, keep, nk, ou, ov, margin)
     # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v).
     order = np.argsort(uv[:nk, 0])
     for t in range(1, nk):  # ties in u (exact data): insertion sort by v

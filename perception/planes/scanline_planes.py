@@ -11,8 +11,8 @@ points instead of one numpy / Qhull round trip per plane:
   one compiled loop;
 - the hull of each plane's inliers on its plane by
   :func:`perception.planes.scanline_hull.hulls_xyz` (Andrew's monotone chain after an
-  Akl-Toussaint octagon prefilter), all planes in one compiled call; ``hull``,
-  ``hull_xyz`` and ``hulls_xyz`` are re-exported here.
+  Akl-Toussaint octagon prefilter and one quickhull step), all planes in one compiled
+  call; ``hull``, ``hull_xyz`` and ``hulls_xyz`` are re-exported here.
 """
 
 from __future__ import annotations
