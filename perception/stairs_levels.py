@@ -169,20 +169,20 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     n = len(cand)
     if n == 0:
         return []
-    gaps_l = gaps[np.ix_(cand, cand)].tolist()
+    gaps_l = gaps[cand][:, cand].tolist()
     z = [levels[i].z for i in cand]
     w = [levels[i].weight for i in cand]
     best = [(1, w[j]) for j in range(n)]
     prev = [-1] * n
+    min_rise, max_rise = cfg.min_rise, cfg.max_rise
+    min_gap, max_gap = -cfg.max_tread_overlap, cfg.max_tread_gap
     for j in range(n):
         for i in range(j):
             dz = z[j] - z[i]
+            if not min_rise <= dz <= max_rise:  # most pairs: the rise is out of range
+                continue
             score = (best[i][0] + 1, best[i][1] + w[j])
-            if (
-                cfg.min_rise <= dz <= cfg.max_rise
-                and score > best[j]
-                and -cfg.max_tread_overlap <= gaps_l[i][j] <= cfg.max_tread_gap
-            ):
+            if score > best[j] and min_gap <= gaps_l[i][j] <= max_gap:
                 best[j], prev[j] = score, i
     j = max(range(n), key=lambda k: best[k])
     chain = []
