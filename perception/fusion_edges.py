@@ -94,7 +94,8 @@ def mend_edges(
 ) -> list[Tread]:
     """Reconcile consecutive treads that disagree on their shared edge.
 
-    Treads ``a``, ``b`` one median rise apart whose shared edge disagrees (``a``'s back
+    Treads ``a``, ``b`` one median rise apart (within ``level_fraction`` of it, as in
+    :func:`complete_narrow`) whose shared edge disagrees (``a``'s back
     and ``b``'s front edge midpoints more than ``edge_tolerance`` (0.05 m) apart in xy):
     the one whose version is shorter by more than ``mend_width_margin`` (0.02 m; a cut
     outline) takes the other's version, keeping its own other edge, when it was sighted
@@ -102,7 +103,8 @@ def mend_edges(
 
     Args:
         treads: Fused treads sorted by height.
-        cfg: ``edge_tolerance``, ``mend_width_margin``, ``depth_regularity``.
+        cfg: ``edge_tolerance``, ``mend_width_margin``, ``depth_regularity``,
+            ``level_fraction``.
         sighted: Per tread, whether the newest scan saw it; only those are mended.
         skip: Indices already rebuilt by :func:`complete_narrow` (their pairs are left).
 
@@ -121,7 +123,7 @@ def mend_edges(
             continue
         if any(len(t.polygon) != 4 or t.is_landing for t in (a, b)):
             continue
-        if b.height - a.height > 1.5 * rise:  # a step between them is missing
+        if abs(b.height - a.height - rise) > cfg.level_fraction * rise:  # not one rise apart
             continue
         pa, pb = np.asarray(a.polygon, float), np.asarray(b.polygon, float)
         if np.linalg.norm((pa[1] + pa[2] - pb[0] - pb[3])[:2]) / 2 <= cfg.edge_tolerance:
