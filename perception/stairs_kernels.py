@@ -68,56 +68,128 @@ def monotone_chain(P):
     return out[:m]
 
 
+PREPARED, REPEATED, NOT_HULLED, STILL_DENTED = 0, 1, 2, 3
+"""Outcomes of :func:`prepare_batch`: edges stored; a repeated vertex (length < 1e-9 m);
+a dented outline the kernel does not hull (more than ``hull_max`` vertices: scipy's Qhull
+in :func:`perception.stairs_outline.convex_hull_xy`); a hull still dented or with a
+repeated vertex."""
+
+
 @njit(cache=True, error_model="numpy")
-def outline_edges(V, start, count):
-    """Orientation, edges, lengths, dents and outward normals of all outlines at once.
+def _orient(P, lo, c, out):
+    """Copy outline ``P[lo : lo + c]`` to the same rows of ``out``, reversed when its signed
+    area (summed left to right) is negative; True when reversed."""
+    area = 0.0
+    for i in range(c):
+        j = lo + i + 1 if i < c - 1 else lo
+        area += P[lo + i, 0] * P[j, 1] - P[j, 0] * P[lo + i, 1]
+    flip = area < 0
+    for i in range(c):
+        src = lo + c - 1 - i if flip else lo + i
+        out[lo + i, 0], out[lo + i, 1] = P[src, 0], P[src, 1]
+    return flip
 
-    Per outline: ``flip[k]``, its signed area is negative (clockwise: its vertices are taken
-    in reverse order below); then for vertex ``i`` (in that order) and the next one
-    ``W[i]``: ``E = W - V``, ``length = hypot(E)``, ``N = (E_y / length, -E_x / length)``,
-    and ``dented[k]`` when some vertex is reflex,
-    ``E[i] x E[i+1] < -1e-12 * length[i] * length[i+1]`` (the numpy batch of
-    :func:`perception.stairs_outline.prepare_outlines` before this kernel).
 
-    The signed area is summed left to right (numpy's ``add.reduceat`` may sum pairwise):
-    only its sign is used, which differs only for outlines of (numerically) zero area.
+@njit(cache=True, error_model="numpy")
+def _edges(P, lo, c, E, length, N):
+    """Edges, lengths and outward normals of outline ``P[lo : lo + c]`` into the same rows;
+    returns (some length < 1e-9, some vertex reflex)."""
+    repeated = False
+    for i in range(c):
+        b = lo + i + 1 if i < c - 1 else lo
+        ex, ey = P[b, 0] - P[lo + i, 0], P[b, 1] - P[lo + i, 1]
+        h = math.hypot(ex, ey)
+        E[lo + i, 0], E[lo + i, 1], length[lo + i] = ex, ey, h
+        N[lo + i, 0], N[lo + i, 1] = ey / h, -ex / h
+        repeated |= h < 1e-9
+    dented = False
+    for i in range(c):
+        p, q = lo + i, (lo + i + 1 if i < c - 1 else lo)
+        if E[p, 0] * E[q, 1] - E[p, 1] * E[q, 0] < -1e-12 * length[p] * length[q]:
+            dented = True
+    return repeated, dented
+
+
+@njit(cache=True, error_model="numpy")
+def prepare_batch(V, start, count, hull_max):
+    """Orientation, edges, lengths and outward normals of all outlines; dented ones hulled.
+
+    The numpy batch of :func:`perception.stairs_outline.prepare_outlines` before this
+    kernel, with its second pass: per outline, ``flip[k]`` when its signed area is
+    negative (clockwise: its vertices are taken in reverse order); for vertex ``i`` of the
+    oriented outline and the next one ``W[i]``: ``E = W - V``, ``length = hypot(E)``,
+    ``N = (E_y / length, -E_x / length)``; ``dented[k]`` when some vertex is reflex,
+    ``E[i] x E[i+1] < -1e-12 * length[i] * length[i+1]``. Then, when no length is below
+    1e-9 m and some outline is dented (all with at most ``hull_max`` vertices), each dented
+    outline is replaced by its :func:`monotone_chain` hull (when it has 3 vertices or more)
+    and the same pass runs again over all outlines.
+
+    The signed areas are summed left to right (numpy's ``add.reduceat`` may sum pairwise):
+    only their signs are used, which differ only for outlines of (numerically) zero area.
+    "Some length < 1e-9" is tested per edge (numpy tested the minimum; the same unless a
+    length is NaN).
 
     Args:
         V: Vertices (n, 2) [m], outlines concatenated.
         start, count: First vertex and number of vertices of each outline.
+        hull_max: Largest dented outline hulled here (-1: none).
 
     Returns:
-        ``(flip (L,), E (n, 2), length (n,), N (n, 2), dented (L,))``, E, length and N in
-        the oriented order.
+        ``(status, flip, dented, fixed, O, start2, count2, E, length, N)``: the outcome
+        (:data:`PREPARED`, ...), the first pass's flips and dents (L,), ``fixed[k]`` when
+        outline ``k``'s final vertices are ``O[start2[k] : start2[k] + count2[k]]`` (hulled,
+        or reversed in the second pass), the final oriented vertices ``O`` and their edges
+        ``E``, ``length``, ``N`` (rows as ``O``).
     """
     n, L = V.shape[0], start.shape[0]
-    flip = np.zeros(L, dtype=np.bool_)
-    dented = np.zeros(L, dtype=np.bool_)
+    O = np.empty((n, 2))
     E = np.empty((n, 2))
     length = np.empty(n)
     N = np.empty((n, 2))
+    flip = np.zeros(L, dtype=np.bool_)
+    dented = np.zeros(L, dtype=np.bool_)
+    fixed = np.zeros(L, dtype=np.bool_)
+    repeated = False
+    for k in range(L):
+        flip[k] = _orient(V, start[k], count[k], O)
+        r, d = _edges(O, start[k], count[k], E, length, N)
+        repeated |= r
+        dented[k] = d
+    if repeated:
+        return REPEATED, flip, dented, fixed, O, start, count, E, length, N
+    if not dented.any():
+        return PREPARED, flip, dented, fixed, O, start, count, E, length, N
+    for k in range(L):
+        if dented[k] and count[k] > hull_max:
+            return NOT_HULLED, flip, dented, fixed, O, start, count, E, length, N
+    V2 = np.empty((n, 2))
+    start2 = np.empty(L, dtype=np.intp)
+    count2 = np.empty(L, dtype=np.intp)
+    m = 0
     for k in range(L):
         lo, c = start[k], count[k]
-        area = 0.0
-        for i in range(c):
-            j = lo + (i + 1) % c
-            area += V[lo + i, 0] * V[j, 1] - V[j, 0] * V[lo + i, 1]
-        flip[k] = area < 0
-        for i in range(c):
-            # Vertex i of the oriented outline and the one after it, in V.
-            if flip[k]:
-                a, b = lo + c - 1 - i, (lo + c - 2 - i if i < c - 1 else lo + c - 1)
-            else:
-                a, b = lo + i, (lo + i + 1 if i < c - 1 else lo)
-            ex, ey = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1]
-            h = math.hypot(ex, ey)
-            E[lo + i, 0], E[lo + i, 1], length[lo + i] = ex, ey, h
-            N[lo + i, 0], N[lo + i, 1] = ey / h, -ex / h
-        for i in range(c):
-            p, q = lo + i, lo + (i + 1) % c
-            if E[p, 0] * E[q, 1] - E[p, 1] * E[q, 0] < -1e-12 * length[p] * length[q]:
-                dented[k] = True
-    return flip, E, length, N, dented
+        start2[k] = m
+        idx = monotone_chain(O[lo : lo + c]) if dented[k] else np.arange(c)
+        if dented[k] and len(idx) >= 3:
+            fixed[k] = True
+        else:
+            idx = np.arange(c)  # not dented, or a degenerate hull: the outline as it is
+        for t in range(len(idx)):
+            V2[m + t, 0], V2[m + t, 1] = O[lo + idx[t], 0], O[lo + idx[t], 1]
+        count2[k] = len(idx)
+        m += len(idx)
+    O2 = np.empty((m, 2))
+    E2 = np.empty((m, 2))
+    length2 = np.empty(m)
+    N2 = np.empty((m, 2))
+    bad = False
+    for k in range(L):
+        if _orient(V2, start2[k], count2[k], O2):
+            fixed[k] = True
+        r, d = _edges(O2, start2[k], count2[k], E2, length2, N2)
+        bad |= r or d
+    status = STILL_DENTED if bad else PREPARED
+    return status, flip, dented, fixed, O2, start2, count2, E2, length2, N2
 
 
 @njit(cache=True, error_model="numpy")
@@ -199,4 +271,4 @@ def support_gaps(V, N, ang, phi, start, count):
     return G, own
 
 
-__all__ = ["monotone_chain", "outline_edges", "support_gaps"]
+__all__ = ["monotone_chain", "prepare_batch", "support_gaps"]

@@ -14,7 +14,18 @@ from __future__ import annotations
 import numpy as np
 
 from perception.planes.base import Plane
-from perception.stairs_kernels import monotone_chain, outline_edges, support_gaps
+from perception.stairs_kernels import (
+    NOT_HULLED,
+    REPEATED,
+    STILL_DENTED,
+    monotone_chain,
+    prepare_batch,
+    support_gaps,
+)
+
+_KERNEL_HULL_MAX = 64
+"""Dented outlines with at most this many vertices are hulled in the compiled batch (by
+the monotone chain, as :func:`convex_hull_xy` does them); larger ones by Qhull."""
 
 # ---------------------------------------------------------------- 2D polygon helpers
 
@@ -24,7 +35,7 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
     pts = np.asarray(pts, float)
     if len(pts) < 3:
         return pts
-    if len(pts) > 64:
+    if len(pts) > _KERNEL_HULL_MAX:
         from scipy.spatial import ConvexHull, QhullError
 
         try:
@@ -135,22 +146,30 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
     count = np.array([len(p) for p in polys])
     start = np.zeros(L, dtype=np.intp)
     np.cumsum(count[:-1], out=start[1:])
-    # One compiled pass (perception.stairs_kernels): clockwise outlines are taken in
-    # reverse order (same vertices, so no new repeats).
-    flip, E, length, N, dented = outline_edges(np.concatenate(polys), start, count)
+    # Both passes in one compiled call (perception.stairs_kernels.prepare_batch):
+    # clockwise outlines are taken in reverse order (same vertices, so no new repeats);
+    # outlines with reflex vertices (an outline projected onto a tilted plane may dent by a
+    # fraction of a millimetre) become their convex hulls, as the gaps need.
+    status, flip, dented, fixed, O, start2, count2, E, length, N = prepare_batch(
+        np.concatenate(polys), start, count, -1 if convex else _KERNEL_HULL_MAX
+    )
     for k in np.flatnonzero(flip).tolist():
         levels[k]._poly, levels[k]._list = polys[k][::-1], None
-    if length.min() < 1e-9:  # repeated vertices (rare)
+    if status == REPEATED:  # repeated vertices (rare)
         return _prepare_each(levels)
-    # Reflex vertices (an outline projected onto a tilted plane may dent by a fraction of
-    # a millimetre): those outlines become their convex hulls, as the gaps need.
-    if dented.any():
+    if status == NOT_HULLED:  # hulls by scipy's Qhull (convex_hull_xy), then a second pass
+        if convex:
+            return _prepare_each(levels)
         for k in np.flatnonzero(dented).tolist():
             hull = convex_hull_xy(levels[k].poly)
             if len(hull) >= 3:
                 levels[k]._poly, levels[k]._list = hull, None
-        return prepare_outlines(levels, convex=True) if not convex else _prepare_each(levels)
-    bounds = np.append(start, len(E)).tolist()
+        return prepare_outlines(levels, convex=True)
+    bounds = np.append(start2, len(O)).tolist()
+    for k in np.flatnonzero(fixed).tolist():
+        levels[k]._poly, levels[k]._list = O[bounds[k] : bounds[k + 1]], None
+    if status == STILL_DENTED:
+        return _prepare_each(levels)
     for k, lv in enumerate(levels):
         lo, hi = bounds[k], bounds[k + 1]
         lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]

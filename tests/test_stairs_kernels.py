@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perception.stairs_kernels import monotone_chain, outline_edges
+from perception.stairs_kernels import monotone_chain
 
 
 def _chain_reference(srt: list) -> list:
@@ -49,41 +49,90 @@ def test_monotone_chain_equals_the_python_chain():
         assert got.tobytes() == want.tobytes()
 
 
-def test_outline_edges_equal_the_numpy_batch():
-    """Orientation flags, edges, lengths, normals and dents equal the numpy expressions
-    (exact) on random convex and dented outlines, half of them clockwise."""
-    rng = np.random.default_rng(1)
+def _numpy_edges(V, start, count):
+    """The numpy batch the kernel replaced: edges, lengths, normals, reflex per vertex."""
+    nxt = np.arange(1, len(V) + 1)
+    nxt[start + count - 1] = start
+    E = V[nxt] - V
+    length = np.hypot(E[:, 0], E[:, 1])
+    N = np.column_stack([E[:, 1] / length, -E[:, 0] / length])
+    En = E[nxt]
+    reflex = E[:, 0] * En[:, 1] - E[:, 1] * En[:, 0] < -1e-12 * length * length[nxt]
+    return E, length, N, reflex
+
+
+def _batch(polys):
+    count = np.array([len(p) for p in polys])
+    start = np.zeros(len(polys), dtype=np.intp)
+    np.cumsum(count[:-1], out=start[1:])
+    return np.concatenate(polys), start, count
+
+
+def _outlines(rng, dent_every):
     polys = []
     for i, pts in enumerate(_random_point_sets(rng, 60)):
         poly = _hull_reference(pts)
         if len(poly) < 3:
             continue
-        if i % 4 == 1:  # dent it: pull one vertex towards the centroid
+        if dent_every and i % dent_every == 1:  # dent it: pull a vertex towards the centroid
             poly = poly.copy()
             poly[0] = 0.7 * poly[0] + 0.3 * poly.mean(axis=0)
         polys.append(poly[::-1] if i % 2 else poly)
-    count = np.array([len(p) for p in polys])
-    start = np.zeros(len(polys), dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
-    flip, E, length, N, dented = outline_edges(np.concatenate(polys), start, count)
-    oriented = []
-    for k, p in enumerate(polys):
+    return polys
+
+
+def _oriented(polys):
+    out = []
+    for p in polys:
         area = np.sum(p[:, 0] * np.roll(p, -1, 0)[:, 1] - np.roll(p, -1, 0)[:, 0] * p[:, 1])
-        assert flip[k] == (area < 0)
-        oriented.append(p[::-1] if area < 0 else p)
-    V = np.concatenate(oriented)
-    nxt = np.arange(1, len(V) + 1)
-    nxt[start + count - 1] = start
-    E_ref = V[nxt] - V
-    length_ref = np.hypot(E_ref[:, 0], E_ref[:, 1])
-    N_ref = np.column_stack([E_ref[:, 1] / length_ref, -E_ref[:, 0] / length_ref])
-    En = E_ref[nxt]
-    reflex = E_ref[:, 0] * En[:, 1] - E_ref[:, 1] * En[:, 0] < -1e-12 * length_ref * length_ref[nxt]
-    assert E.tobytes() == E_ref.tobytes()
-    assert length.tobytes() == length_ref.tobytes()
-    assert N.tobytes() == N_ref.tobytes()
+        out.append(p[::-1] if area < 0 else p)
+    return out
+
+
+def test_prepare_batch_equals_the_numpy_batch():
+    """Convex outlines, half clockwise: orientation flags, edges, lengths and normals equal
+    the numpy expressions (exact), nothing hulled."""
+    from perception.stairs_kernels import PREPARED, prepare_batch
+
+    polys = _outlines(np.random.default_rng(1), 0)
+    V, start, count = _batch(polys)
+    status, flip, dented, fixed, O, start2, count2, E, length, N = prepare_batch(
+        V, start, count, 64
+    )
+    assert status == PREPARED and not dented.any() and not fixed.any()
+    oriented = _oriented(polys)
+    np.testing.assert_array_equal(flip, [o is not p for o, p in zip(oriented, polys, strict=True)])
+    assert flip.any() and not flip.all()
+    V_ref = np.concatenate(oriented)
+    E_ref, length_ref, N_ref, reflex = _numpy_edges(V_ref, start, count)
+    assert not reflex.any()
+    for got, want in ((O, V_ref), (E, E_ref), (length, length_ref), (N, N_ref)):
+        assert got.tobytes() == want.tobytes()
+
+
+def test_prepare_batch_hulls_dented_outlines_as_the_python_pass():
+    """Dented outlines are found as numpy's reflex test finds them and replaced by their
+    monotone-chain hulls; the second pass's edges equal numpy's on the result (exact)."""
+    from perception.stairs_kernels import NOT_HULLED, PREPARED, prepare_batch
+
+    polys = _outlines(np.random.default_rng(4), 4)
+    V, start, count = _batch(polys)
+    status, flip, dented, fixed, O, start2, count2, E, length, N = prepare_batch(
+        V, start, count, 64
+    )
+    oriented = _oriented(polys)
+    reflex = _numpy_edges(np.concatenate(oriented), start, count)[3]
     np.testing.assert_array_equal(dented, np.logical_or.reduceat(reflex, start))
-    assert dented.any() and not dented.all()
+    assert status == PREPARED and dented.any() and not dented.all()
+    final = [_hull_reference(o) if d else o for o, d in zip(oriented, dented, strict=True)]
+    np.testing.assert_array_equal(fixed, dented)
+    np.testing.assert_array_equal(count2, [len(f) for f in final])
+    V_ref = np.concatenate(final)
+    E_ref, length_ref, N_ref, _ = _numpy_edges(V_ref, start2, count2)
+    for got, want in ((O, V_ref), (E, E_ref), (length, length_ref), (N, N_ref)):
+        assert got.tobytes() == want.tobytes()
+    # Without hulling in the kernel (hull_max -1) the dents are reported for Qhull.
+    assert prepare_batch(V, start, count, -1)[0] == NOT_HULLED
 
 
 def _gaps_reference(V, N, start, count):
@@ -129,7 +178,7 @@ def test_support_gaps_equal_the_numpy_search():
     start = np.zeros(len(polys), dtype=np.intp)
     np.cumsum(count[:-1], out=start[1:])
     V = np.concatenate(polys)
-    _, _, _, N, _ = outline_edges(V, start, count)
+    N = _numpy_edges(V, start, count)[2]
     G_ref, own_ref, ang, phi = _gaps_reference(V, N, start, count)
     G, own = support_gaps(V, N, ang, phi, start, count)
     assert G.tobytes() == G_ref.tobytes()
