@@ -48,8 +48,8 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
     multi = [i for g in groups if len(g) > 1 for i in g]
     batched = sum(len(lv.poly) for lv in singles) <= batch_limit
     if batched:
-        prepare_outlines(singles)
-        G, narrow, longest = gaps_and_extents(singles)
+        batch = prepare_outlines(singles)  # its concatenated outlines serve the gaps
+        G, narrow, longest = gaps_and_extents(singles, batch)
     elif multi:
         # One batch for the members of every multi-plane group (gaps looked up per group).
         members = [singles[i] for i in multi]

@@ -133,14 +133,21 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
+def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:
     """Orient every outline counter-clockwise, drop repeated vertices, replace dented
     outlines by their convex hulls, and store each level's edges, their lengths and unit
     outward normals (batched over all levels; levels already prepared are skipped;
-    ``convex``: the hulls were just taken, do not take them again)."""
+    ``convex``: the hulls were just taken, do not take them again).
+
+    Returns:
+        When every level was prepared by one compiled batch, ``(V, N, start, count)``: the
+        outlines and their edge normals concatenated (what :func:`gaps_and_extents` takes
+        as ``batch``); else None.
+    """
+    everyone = len(levels)
     levels = [lv for lv in levels if lv.normals is None]
     if not levels:
-        return
+        return None
     L = len(levels)
     polys = [lv.poly for lv in levels]
     count = np.array([len(p) for p in polys])
@@ -164,7 +171,8 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
             hull = convex_hull_xy(levels[k].poly)
             if len(hull) >= 3:
                 levels[k]._poly, levels[k]._list = hull, None
-        return prepare_outlines(levels, convex=True)
+        batch = prepare_outlines(levels, convex=True)
+        return batch if L == everyone else None
     bounds = np.append(start2, len(O)).tolist()
     for k in np.flatnonzero(fixed).tolist():
         levels[k]._poly, levels[k]._list = O[bounds[k] : bounds[k + 1]], None
@@ -174,6 +182,7 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
         lo, hi = bounds[k], bounds[k + 1]
         lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
         lv._edge_lists = None
+    return (O, N, start2, count2) if L == everyone else None
 
 
 def _prepare_each(levels: list[Level]) -> None:
@@ -193,9 +202,12 @@ def _prepare_each(levels: list[Level]) -> None:
         lv.normals = e[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
 
 
-def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def gaps_and_extents(
+    levels: list[Level], batch: tuple | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairwise signed xy gaps (L, L) and per-level (narrowest, longest) extents [m] of
-    :func:`prepare_outlines`-d levels, batched.
+    :func:`prepare_outlines`-d levels, batched (``batch``: what :func:`prepare_outlines`
+    returned for these levels, their outlines and normals already concatenated).
 
     Gaps by separating axes: the largest separation along the outward edge normals of
     either convex outline, a lower bound of the Euclidean distance that is exact unless the
@@ -211,12 +223,14 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     :func:`gaps_and_extents_dense`; the same values), compiled in
     :func:`perception.stairs_kernels.support_gaps`.
     """
-    L = len(levels)
-    count = np.array([len(lv.poly) for lv in levels])
-    start = np.zeros(L, dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate([lv.poly for lv in levels])
-    N = np.concatenate([lv.normals for lv in levels])
+    if batch is not None:
+        V, N, start, count = batch
+    else:
+        count = np.array([len(lv.poly) for lv in levels])
+        start = np.zeros(len(levels), dtype=np.intp)
+        np.cumsum(count[:-1], out=start[1:])
+        V = np.concatenate([lv.poly for lv in levels])
+        N = np.concatenate([lv.normals for lv in levels])
     two_pi = 2.0 * np.pi
     ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi  # numpy's arctan2, as before the kernel
     phi = (ang + np.pi) % two_pi  # the direction -n_e of every edge

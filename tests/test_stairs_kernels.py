@@ -183,3 +183,22 @@ def test_support_gaps_equal_the_numpy_search():
     G, own = support_gaps(V, N, ang, phi, start, count)
     assert G.tobytes() == G_ref.tobytes()
     assert own.tobytes() == own_ref.tobytes()
+
+
+def test_gaps_from_the_prepared_batch_equal_gaps_from_the_levels():
+    """gaps_and_extents on prepare_outlines' concatenated batch equals it on the levels'
+    own outlines and normals (exact), with clockwise and dented outlines in the batch."""
+    from perception.planes.base import make_plane
+    from perception.stairs_outline import Level, gaps_and_extents, prepare_outlines
+
+    polys = _outlines(np.random.default_rng(5), 4)
+    levels = []
+    for p in polys:
+        poly = np.column_stack([p, np.zeros(len(p))])
+        levels.append(Level([make_plane(poly, np.arange(len(poly)))]))
+        levels[-1].poly = p
+    batch = prepare_outlines(levels)
+    assert batch is not None
+    for a, b in zip(gaps_and_extents(levels, batch), gaps_and_extents(levels), strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert prepare_outlines(levels) is None  # all prepared already
