@@ -629,3 +629,34 @@ def test_border_passes_match_a_reference_over_all_points():
         np.testing.assert_array_equal(mine, ref, err_msg=f"{passes} border passes")
         grown_any |= bool(((mine >= 0) & (trimmed < 0)).any())
     assert grown_any, "the border passes labelled no point: the test checks nothing"
+
+
+def test_planes_from_arrays_builds_the_constructors_planes():
+    """The dict-filling fast path gives the planes Plane(...) gives (every field equal,
+    atol 0), and they behave as dataclass instances (replace, distance)."""
+    import dataclasses
+
+    from perception.planes import scanline_planes
+    from perception.planes.base import Plane
+
+    assert scanline_planes._FAST_PLANES
+    rng = np.random.default_rng(13)
+    K = 3
+    bounds, vb = np.array([0, 4, 9, 12]), np.array([0, 3, 7, 10])
+    args = (
+        np.arange(12), bounds, rng.normal(size=(K, 3)), rng.normal(size=K),
+        rng.normal(size=(K, 3)), rng.random((K, 3)), rng.random(K), rng.normal(size=(10, 3)), vb,
+    )  # fmt: skip
+    planes = scanline_planes.planes_from_arrays(*args)
+    members, _, normals, offsets, centroids, eigvals, rms, polygons, _ = args
+    for k, p in enumerate(planes):
+        ref = Plane(
+            normal=normals[k], offset=float(offsets[k]), inliers=members[bounds[k] : bounds[k + 1]],
+            centroid=centroids[k], eigenvalues=eigvals[k], rms=float(rms[k]),
+            polygon=polygons[vb[k] : vb[k + 1]],
+        )  # fmt: skip
+        assert type(p) is Plane
+        for f in dataclasses.fields(Plane):
+            np.testing.assert_array_equal(getattr(p, f.name), getattr(ref, f.name), err_msg=f.name)
+        assert dataclasses.replace(p, rms=1.0).rms == 1.0
+        np.testing.assert_allclose(p.distance(centroids[k]), normals[k] @ centroids[k] - offsets[k])

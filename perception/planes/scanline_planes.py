@@ -17,6 +17,8 @@ points instead of one numpy / Qhull round trip per plane:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from perception.planes.base import Plane
@@ -180,6 +182,18 @@ def build_planes(points, idx, lab, num, origins, min_points):
     return planes, labels
 
 
+# Plane is a frozen dataclass whose __init__ only stores its fields, one
+# object.__setattr__ call each (most of the CPU of building ~60 planes per sweep); filling
+# the instance dict in one call builds the same objects. Used only while Plane has exactly
+# these fields and no __post_init__, else the constructor.
+_PLANE_FIELDS = ("normal", "offset", "inliers", "centroid", "eigenvalues", "rms", "polygon")
+_FAST_PLANES = (
+    tuple(f.name for f in dataclasses.fields(Plane)) == _PLANE_FIELDS
+    and not hasattr(Plane, "__post_init__")
+    and not hasattr(Plane, "__slots__")
+)
+
+
 def planes_from_arrays(
     members: np.ndarray,
     bounds: np.ndarray,
@@ -192,17 +206,35 @@ def planes_from_arrays(
     vb: np.ndarray,
 ) -> list[Plane]:
     """One :class:`Plane` per row of the batched arrays (plane ``k``'s inliers are
-    ``members[bounds[k]:bounds[k + 1]]``, its polygon ``polygons[vb[k]:vb[k + 1]]``)."""
+    ``members[bounds[k]:bounds[k + 1]]``, its polygon ``polygons[vb[k]:vb[k + 1]]``; its
+    normal, centroid and eigenvalues are row views of ``normals``, ``centroids`` and
+    ``eigvals``)."""
     b, v, off, r = bounds.tolist(), vb.tolist(), offsets.tolist(), rms.tolist()
-    return [
-        Plane(
-            normal=normals[k],
+    rows = zip(list(normals), list(centroids), list(eigvals), strict=True)
+    if not _FAST_PLANES:
+        return [
+            Plane(
+                normal=n,
+                offset=off[k],
+                inliers=members[b[k] : b[k + 1]],
+                centroid=c,
+                eigenvalues=e,
+                rms=r[k],
+                polygon=polygons[v[k] : v[k + 1]],
+            )
+            for k, (n, c, e) in enumerate(rows)
+        ]
+    planes = []
+    for k, (n, c, e) in enumerate(rows):
+        plane = object.__new__(Plane)
+        plane.__dict__.update(
+            normal=n,
             offset=off[k],
             inliers=members[b[k] : b[k + 1]],
-            centroid=centroids[k],
-            eigenvalues=eigvals[k],
+            centroid=c,
+            eigenvalues=e,
             rms=r[k],
             polygon=polygons[v[k] : v[k + 1]],
         )
-        for k in range(len(off))
-    ]
+        planes.append(plane)
+    return planes
