@@ -20,6 +20,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
+from perception.stairs_kernels import riser_extents, riser_heights
 from perception.stairs_outline import Level
 
 
@@ -55,7 +56,8 @@ class Riser:
 
 def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -> list[Riser]:
     """Vertical planes short and wide enough to be risers, whose top is at one of the
-    tread ``heights`` [m] (heights batched, the survivors' extents in plain Python)."""
+    tread ``heights`` [m] (heights and extents in two compiled batches,
+    :func:`perception.stairs_kernels.riser_heights` and ``riser_extents``)."""
     if not vertical or not heights:
         return []
     polys = [p.polygon for p in vertical]
@@ -63,31 +65,35 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
     starts = np.zeros(len(polys), dtype=np.intp)
     np.cumsum(counts[:-1], out=starts[1:])
     P = np.concatenate(polys)
-    z = P[:, 2]
-    z0, z1 = np.minimum.reduceat(z, starts), np.maximum.reduceat(z, starts)
-    tol, band = cfg.riser_top_tolerance, cfg.edge_band
-    near = np.abs(z1[:, None] - np.asarray(heights)[None, :]).min(axis=1) <= tol
-    ok = (z1 - z0 <= cfg.max_riser_height) & near
-    out = []
-    for k in np.flatnonzero(ok).tolist():
-        p, zlo, zhi = vertical[k], float(z0[k]), float(z1[k])
-        nx, ny = float(p.normal[0]), float(p.normal[1])
+    z0, z1, ok = riser_heights(
+        P,
+        starts,
+        counts,
+        np.array(heights, dtype=float),
+        cfg.max_riser_height,
+        cfg.riser_top_tolerance,
+    )
+    keep = np.flatnonzero(ok).tolist()
+    if not keep:
+        return []
+    # The line direction perpendicular to the normal in xy, by Python's math.hypot (the
+    # compiled hypot is the C library's, which may differ in the last bit).
+    px, py = [], []
+    for k in keep:
+        nx, ny = float(vertical[k].normal[0]), float(vertical[k].normal[1])
         h = math.hypot(nx, ny)
-        px, py = -ny / h, nx / h
-        t_all, t_top, t_bot = [], [], []
-        for x, y, zz in p.polygon.tolist():
-            t = px * x + py * y
-            t_all.append(t)
-            if zz >= zhi - band:
-                t_top.append(t)
-            if zz <= zlo + band:
-                t_bot.append(t)
-        t0, t1 = min(t_all), max(t_all)
+        px.append(-ny / h)
+        py.append(nx / h)
+    ext = riser_extents(
+        P, starts[keep], counts[keep], np.array(px), np.array(py), z0[keep], z1[keep], cfg.edge_band
+    ).tolist()
+    out = []
+    for k, zlo, zhi, (t0, t1, a0, a1, b0, b1) in zip(
+        keep, z0[keep].tolist(), z1[keep].tolist(), ext, strict=True
+    ):
         if t1 - t0 < cfg.min_riser_width:
             continue
-        out.append(
-            Riser(p, (zlo, zhi), (t0, t1), (min(t_top), max(t_top)), (min(t_bot), max(t_bot)))
-        )
+        out.append(Riser(vertical[k], (zlo, zhi), (t0, t1), (a0, a1), (b0, b1)))
     return out
 
 

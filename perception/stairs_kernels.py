@@ -271,4 +271,100 @@ def support_gaps(V, N, ang, phi, start, count):
     return G, own
 
 
-__all__ = ["monotone_chain", "prepare_batch", "support_gaps"]
+@njit(cache=True, error_model="numpy")
+def riser_heights(P, start, count, heights, max_height, tolerance):
+    """Lowest and highest vertex of each vertical plane's polygon and whether it may be a
+    riser: ``z1 - z0 <= max_height`` and ``min |z1 - heights| <= tolerance``.
+
+    As the numpy batch of :func:`perception.stairs_edges.make_risers` before this kernel
+    (``minimum`` / ``maximum.reduceat`` and the ``min`` over heights, NaN propagating).
+
+    Args:
+        P: Polygon vertices (n, 3) [m], polygons concatenated.
+        start, count: First vertex and number of vertices of each polygon.
+        heights: Tread heights (H,) [m], H >= 1.
+        max_height, tolerance: ``StairConfig.max_riser_height``, ``riser_top_tolerance`` [m].
+
+    Returns:
+        ``(z0, z1, ok)``, each (M,).
+    """
+    M = start.shape[0]
+    z0, z1 = np.empty(M), np.empty(M)
+    ok = np.zeros(M, dtype=np.bool_)
+    for k in range(M):
+        lo, hi = start[k], start[k] + count[k]
+        a = b = P[lo, 2]
+        for i in range(lo + 1, hi):
+            z = P[i, 2]
+            if not (a <= z or a != a):
+                a = z
+            if not (b >= z or b != b):
+                b = z
+        z0[k], z1[k] = a, b
+        near = abs(b - heights[0])
+        for h in heights[1:]:
+            d = abs(b - h)
+            if not (near <= d or near != near):
+                near = d
+        ok[k] = (b - a <= max_height) and (near <= tolerance)
+    return z0, z1, ok
+
+
+@njit(cache=True, error_model="numpy")
+def riser_extents(P, start, count, px, py, z0, z1, band):
+    """Extents along each riser's line of its polygon, of its top and of its bottom vertices.
+
+    Per polygon ``k``: ``t = px[k] x + py[k] y`` of every vertex; its smallest and largest
+    over all vertices, over those with ``z >= z1[k] - band`` (top) and those with
+    ``z <= z0[k] + band`` (bottom), as the plain-Python loop of
+    :func:`perception.stairs_edges.make_risers` before this kernel (Python's ``min`` and
+    ``max``: the first of equal values kept).
+
+    Returns:
+        (K, 6): ``t0, t1, top0, top1, bottom0, bottom1`` [m].
+    """
+    K = start.shape[0]
+    out = np.empty((K, 6))
+    for k in range(K):
+        lo, hi = start[k], start[k] + count[k]
+        top, bottom = z1[k] - band, z0[k] + band
+        a0 = a1 = b0 = b1 = c0 = c1 = np.nan
+        first_top = first_bottom = True
+        for i in range(lo, hi):
+            t = px[k] * P[i, 0] + py[k] * P[i, 1]
+            if i == lo:
+                a0 = a1 = t
+            else:
+                if t < a0:
+                    a0 = t
+                if t > a1:
+                    a1 = t
+            if P[i, 2] >= top:
+                if first_top:
+                    b0 = b1 = t
+                    first_top = False
+                else:
+                    if t < b0:
+                        b0 = t
+                    if t > b1:
+                        b1 = t
+            if P[i, 2] <= bottom:
+                if first_bottom:
+                    c0 = c1 = t
+                    first_bottom = False
+                else:
+                    if t < c0:
+                        c0 = t
+                    if t > c1:
+                        c1 = t
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4], out[k, 5] = a0, a1, b0, b1, c0, c1
+    return out
+
+
+__all__ = [
+    "monotone_chain",
+    "prepare_batch",
+    "riser_extents",
+    "riser_heights",
+    "support_gaps",
+]

@@ -202,3 +202,46 @@ def test_gaps_from_the_prepared_batch_equal_gaps_from_the_levels():
     for a, b in zip(gaps_and_extents(levels, batch), gaps_and_extents(levels), strict=True):
         assert a.tobytes() == b.tobytes()
     assert prepare_outlines(levels) is None  # all prepared already
+
+
+def test_riser_kernels_equal_the_numpy_and_python_code():
+    """Heights test and extents of random vertical polygons equal numpy's reduceat batch
+    and the plain-Python loop the kernels replaced (exact)."""
+    import math
+
+    from perception.stairs_kernels import riser_extents, riser_heights
+
+    rng = np.random.default_rng(6)
+    polys = []
+    for _ in range(40):
+        n = int(rng.integers(3, 25))
+        t = rng.uniform(-0.5, 0.5, n)
+        yaw = rng.uniform(-np.pi, np.pi)
+        z = np.round(rng.uniform(0.0, 0.5, n), 2)  # ties at the top and the bottom
+        polys.append(np.column_stack([np.cos(yaw) * t, np.sin(yaw) * t, z]))
+    V, start, count = _batch(polys)
+    heights = [0.1, 0.25, 0.4]
+    z0, z1, ok = riser_heights(V, start, count, np.array(heights), 0.4, 0.05)
+    z0_ref = np.minimum.reduceat(V[:, 2], start)
+    z1_ref = np.maximum.reduceat(V[:, 2], start)
+    near = np.abs(z1_ref[:, None] - np.asarray(heights)[None, :]).min(axis=1) <= 0.05
+    np.testing.assert_array_equal(ok, (z1_ref - z0_ref <= 0.4) & near)
+    assert z0.tobytes() == z0_ref.tobytes() and z1.tobytes() == z1_ref.tobytes()
+    assert ok.any() and not ok.all()
+    normals = rng.normal(size=(len(polys), 2))
+    px, py, want = [], [], []
+    for k, (nx, ny) in enumerate(normals.tolist()):
+        h = math.hypot(nx, ny)
+        px.append(-ny / h)
+        py.append(nx / h)
+        t_all, t_top, t_bot = [], [], []
+        for x, y, zz in polys[k].tolist():
+            t = px[-1] * x + py[-1] * y
+            t_all.append(t)
+            if zz >= float(z1[k]) - 0.05:
+                t_top.append(t)
+            if zz <= float(z0[k]) + 0.05:
+                t_bot.append(t)
+        want.append([min(t_all), max(t_all), min(t_top), max(t_top), min(t_bot), max(t_bot)])
+    got = riser_extents(V, start, count, np.array(px), np.array(py), z0, z1, 0.05)
+    assert got.tolist() == want
