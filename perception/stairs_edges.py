@@ -20,7 +20,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_kernels import riser_extents, riser_heights
+from perception.stairs_kernels import band_extent, riser_extents, riser_heights
 from perception.stairs_outline import Level
 
 
@@ -181,23 +181,17 @@ def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bo
     """Stage 4: the edge line bounded by the outline vertices near it and the riser's ends.
 
     Returns ((x0, y0), (x1, y1), far): endpoints ordered along ``d = perp(n)`` and the
-    outline's largest distance beyond the line along ``n`` [m]. Plain Python: outlines
-    have tens of vertices, where numpy's per-call overhead dominates.
+    outline's largest distance beyond the line along ``n`` [m]. The vertices' pass is
+    compiled (:func:`perception.stairs_kernels.band_extent`).
     """
     nx, ny, c = line
-    t, far = [], -math.inf
-    pts = lv.poly_list()
-    for x, y in pts:
-        s = nx * x + ny * y - c
-        if -band <= s <= band:
-            t.append(nx * y - ny * x)
-        if s > far:
-            far = s
+    found, t0, t1, a0, a1, far = band_extent(lv.poly, nx, ny, c, band)
     if riser is not None:
-        t.extend(riser.ends_along((-ny, nx), top=front))
-    if not t:
-        t = [nx * y - ny * x for x, y in pts]
-    t0, t1 = min(t), max(t)
+        e0, e1 = riser.ends_along((-ny, nx), top=front)
+        # min / max over [band vertices..., e0, e1], the first of equal values kept
+        t0, t1 = (min(t0, e0, e1), max(t1, e0, e1)) if found else (min(e0, e1), max(e0, e1))
+    elif not found:
+        t0, t1 = a0, a1
     p0 = (nx * c - ny * t0, ny * c + nx * t0)
     p1 = (nx * c - ny * t1, ny * c + nx * t1)
     return p0, p1, far

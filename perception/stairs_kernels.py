@@ -361,7 +361,50 @@ def riser_extents(P, start, count, px, py, z0, z1, band):
     return out
 
 
+@njit(cache=True, error_model="numpy")
+def band_extent(P, nx, ny, c, band):
+    """Extent along the line ``n . q = c`` of the outline vertices within ``band`` of it.
+
+    For outline vertices ``P`` (V, 2): ``s = nx x + ny y - c`` and ``t = nx y - ny x``;
+    the smallest and largest ``t`` of the vertices with ``-band <= s <= band``, of all
+    vertices, and the largest ``s``, as the plain-Python loop of
+    :func:`perception.stairs_edges.edge_segment` before this kernel (Python's ``min`` and
+    ``max``: the first of equal values kept).
+
+    Returns:
+        ``(found, t0, t1, all0, all1, far)``: ``found`` False when no vertex is in the band
+        (then ``t0``, ``t1`` are NaN) [m].
+    """
+    found = False
+    t0 = t1 = a0 = a1 = np.nan
+    far = -np.inf
+    for i in range(P.shape[0]):
+        x, y = P[i, 0], P[i, 1]
+        s = nx * x + ny * y - c
+        t = nx * y - ny * x
+        if i == 0:
+            a0 = a1 = t
+        else:
+            if t < a0:
+                a0 = t
+            if t > a1:
+                a1 = t
+        if -band <= s <= band:
+            if not found:
+                t0 = t1 = t
+                found = True
+            else:
+                if t < t0:
+                    t0 = t
+                if t > t1:
+                    t1 = t
+        if s > far:
+            far = s
+    return found, t0, t1, a0, a1, far
+
+
 __all__ = [
+    "band_extent",
     "monotone_chain",
     "prepare_batch",
     "riser_extents",

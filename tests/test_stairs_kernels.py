@@ -245,3 +245,41 @@ def test_riser_kernels_equal_the_numpy_and_python_code():
         want.append([min(t_all), max(t_all), min(t_top), max(t_top), min(t_bot), max(t_bot)])
     got = riser_extents(V, start, count, np.array(px), np.array(py), z0, z1, 0.05)
     assert got.tolist() == want
+
+
+def _band_reference(pts, nx, ny, c, band):
+    t, far = [], -np.inf
+    for x, y in pts.tolist():
+        s = nx * x + ny * y - c
+        if -band <= s <= band:
+            t.append(nx * y - ny * x)
+        if s > far:
+            far = s
+    every = [nx * y - ny * x for x, y in pts.tolist()]
+    return t, every, far
+
+
+def test_band_extent_equals_the_python_loop():
+    """Band extents, all-vertex extents and the farthest distance equal the plain-Python
+    loop the kernel replaced (exact), with and without vertices in the band, on
+    contiguous, reversed and sliced outlines."""
+    from perception.stairs_kernels import band_extent
+
+    rng = np.random.default_rng(7)
+    seen_empty = seen_band = 0
+    for pts in _random_point_sets(rng, 100):
+        poly = _hull_reference(pts)
+        for view in (poly, poly[::-1], np.column_stack([poly, poly[:, :1]])[:, :2]):
+            a = rng.uniform(-np.pi, np.pi)
+            nx, ny = float(np.cos(a)), float(np.sin(a))
+            c = float(view[0] @ [nx, ny]) + float(rng.uniform(-0.3, 0.3))
+            found, t0, t1, a0, a1, far = band_extent(view, nx, ny, c, 0.05)
+            t, every, far_ref = _band_reference(view, nx, ny, c, 0.05)
+            assert found == bool(t) and far == far_ref
+            assert (a0, a1) == (min(every), max(every))
+            if t:
+                assert (t0, t1) == (min(t), max(t))
+                seen_band += 1
+            else:
+                seen_empty += 1
+    assert seen_empty and seen_band
