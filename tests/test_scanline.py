@@ -383,6 +383,28 @@ def test_stable_argsort_matches_numpy_mergesort():
             np.testing.assert_array_equal(argsort(keys), np.argsort(keys, kind="mergesort"))
 
 
+def test_radix_argsort_of_positive_keys_matches_numpy_mergesort():
+    """argsort_positive (radix sort of the bit patterns) orders positive keys as
+    ``np.argsort(kind="mergesort")``: distinct keys over 12 decades, ties, equal leading
+    bytes (skipped passes), and the merge-sort fallback for zero, negative and inf keys."""
+    from perception.planes.scanline_sort import argsort_positive
+
+    rng = np.random.default_rng(14)
+    for n in (0, 1, 2, 17, 1000, 5000):
+        wide = 10.0 ** rng.uniform(-6, 6, n)
+        for keys in (
+            wide,
+            np.round(rng.random(n), 2) + 1e-4,  # many ties
+            1.0 + rng.random(n) * 1e-9,  # only the low bytes differ
+            np.where(rng.random(n) < 0.1, 0.0, wide),  # zeros: fallback
+            np.where(rng.random(n) < 0.1, -wide, wide),  # negatives: fallback
+            np.where(rng.random(n) < 0.1, np.inf, wide),  # inf: fallback
+        ):
+            np.testing.assert_array_equal(
+                argsort_positive(keys), np.argsort(keys, kind="mergesort"), err_msg=n
+            )
+
+
 def test_merge_with_many_labels():
     """Region merging with sparse labels up to 3000 (pair codes up to 9e6) merges co-planar
     neighbours: two identical regions joined by row edges become one."""

@@ -39,7 +39,7 @@ from perception.planes.scanline_fit import (
     plane_weights,
     smallest_eigenvalue,
 )
-from perception.planes.scanline_sort import argsort
+from perception.planes.scanline_sort import argsort, argsort_positive
 
 
 @njit(cache=True, error_model="numpy")
@@ -139,7 +139,7 @@ def _ordered(tri, key, minus_points, sigma_floor):
     keys are sigmas)."""
     floored, rest = _order_floored(key, minus_points, sigma_floor)
     nr = len(rest)
-    rest = rest[argsort(key[rest])]
+    rest = rest[argsort_positive(key[rest])]  # keys are sigmas > sigma_floor > 0
     for i in range(1, nr):
         j = i
         while (
