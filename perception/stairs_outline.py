@@ -11,6 +11,8 @@ Conventions: world z up; outlines are convex, counter-clockwise seen from above,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from perception.planes.base import Plane
@@ -81,7 +83,7 @@ class Level:
         else:
             w = np.array([max(len(p.inliers), 1) for p in planes], float)
             n = w @ np.array([p.normal for p in planes])
-            normal = (n / np.linalg.norm(n)).tolist()
+            normal = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
             point = (w @ np.array([p.centroid for p in planes]) / w.sum()).tolist()
             self._poly, self._planes = None, planes
             weight = int(w.sum())
