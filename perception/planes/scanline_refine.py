@@ -248,15 +248,19 @@ def refine_points(
             bk, bd = lab[p], dist[p]
             changed = False
             for o in range(4):
-                off = 1 if o == 0 else (-1 if o == 1 else (cols if o == 2 else -cols))
-                qi = idx[p] + off
-                if qi < 0 or qi >= nw:
-                    continue
-                if o < 2 and not (0 <= col[p] + off < cols):
-                    continue
-                nb = where[qi]
-                if nb < 0:
-                    continue
+                if o < 2:  # same row: the previous / next valid point, if adjacent
+                    nb = p + 1 if o == 0 else p - 1
+                    if nb < 0 or nb >= npts or idx[nb] != idx[p] + (1 if o == 0 else -1):
+                        continue
+                    if not (0 <= col[p] + (1 if o == 0 else -1) < cols):
+                        continue
+                else:
+                    qi = idx[p] + (cols if o == 2 else -cols)
+                    if qi < 0 or qi >= nw:
+                        continue
+                    nb = where[qi]
+                    if nb < 0:
+                        continue
                 k = lab[nb]
                 if k < 0 or k == bk:
                     continue
