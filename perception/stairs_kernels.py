@@ -403,10 +403,37 @@ def band_extent(P, nx, ny, c, band):
     return found, t0, t1, a0, a1, far
 
 
+@njit(cache=True, error_model="numpy")
+def projection_extents(proj):
+    """(narrowest, longest) width of a projection table ``proj`` (V, E) [m]: per column
+    ``e`` the width ``max_v proj - min_v proj``, then the smallest and largest width, as
+    numpy's ``proj.max(axis=0) - proj.min(axis=0)`` and ``.min()``, ``.max()`` (NaN
+    propagating)."""
+    narrow = longest = 0.0
+    for e in range(proj.shape[1]):
+        hi = lo = proj[0, e]
+        for v in range(1, proj.shape[0]):
+            x = proj[v, e]
+            if not (hi >= x or hi != hi):
+                hi = x
+            if not (lo <= x or lo != lo):
+                lo = x
+        w = hi - lo
+        if e == 0:
+            narrow = longest = w
+        else:
+            if not (narrow <= w or narrow != narrow):
+                narrow = w
+            if not (longest >= w or longest != longest):
+                longest = w
+    return narrow, longest
+
+
 __all__ = [
     "band_extent",
     "monotone_chain",
     "prepare_batch",
+    "projection_extents",
     "riser_extents",
     "riser_heights",
     "support_gaps",

@@ -22,6 +22,7 @@ from perception.stairs_kernels import (
     STILL_DENTED,
     monotone_chain,
     prepare_batch,
+    projection_extents,
     support_gaps,
 )
 
@@ -286,9 +287,8 @@ def extents_each(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
     """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, one level at a time."""
     narrow, longest = np.empty(len(levels)), np.empty(len(levels))
     for k, lv in enumerate(levels):
-        proj = lv.poly @ lv.normals.T
-        width = proj.max(axis=0) - proj.min(axis=0)
-        narrow[k], longest[k] = width.min(), width.max()
+        # numpy's product (BLAS may fuse its multiply-adds), reductions compiled
+        narrow[k], longest[k] = projection_extents(lv.poly @ lv.normals.T)
     return narrow, longest
 
 

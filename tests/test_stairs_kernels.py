@@ -283,3 +283,17 @@ def test_band_extent_equals_the_python_loop():
             else:
                 seen_empty += 1
     assert seen_empty and seen_band
+
+
+def test_projection_extents_equal_numpy():
+    """Narrowest and longest widths of projection tables equal numpy's max / min
+    reductions (exact), NaN propagating."""
+    from perception.stairs_kernels import projection_extents
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        proj = rng.normal(size=(int(rng.integers(1, 40)), int(rng.integers(1, 40))))
+        width = proj.max(axis=0) - proj.min(axis=0)
+        assert projection_extents(proj) == (width.min(), width.max())
+    proj[0, 0] = np.nan
+    assert np.isnan(projection_extents(proj)).all()
