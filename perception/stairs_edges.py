@@ -20,7 +20,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_kernels import band_extent, riser_extents, riser_heights
+from perception.stairs_kernels import band_extent, riser_extents, riser_heights, straight_side
 from perception.stairs_outline import Level
 
 
@@ -155,26 +155,19 @@ def hull_line(
     Returns ``(nx, ny, c, length)``: the supporting line ``n . q = c`` with ``n`` the side's
     outward normal, and the side's length [m].
     """
-    normals, length = lv.edge_lists()  # plain Python: outlines have tens of edges
-    if len(normals) < 3:
+    if len(lv.normals) < 3:
         return None
-    ox, oy = outward
-    lo = math.cos(math.radians(window_deg))
-    cand = [i for i, (nx, ny) in enumerate(normals) if nx * ox + ny * oy >= lo]
-    if not cand:
-        return None
+    window = math.cos(math.radians(window_deg))
     merge = math.cos(math.radians(cfg.edge_merge_deg))
-    nc = [normals[i] for i in cand]
-    similar = [[a[0] * b[0] + a[1] * b[1] >= merge for b in nc] for a in nc]
-    scores = [sum(length[j] for j, s in zip(cand, row, strict=True) if s) for row in similar]
-    best = scores.index(max(scores))
-    members = [j for j, s in zip(cand, similar[best], strict=True) if s]
-    nx = sum(length[j] * normals[j][0] for j in members)
-    ny = sum(length[j] * normals[j][1] for j in members)
-    h = math.hypot(nx, ny)
+    found, nx, ny, total = straight_side(
+        lv.normals, lv.lengths, outward[0], outward[1], window, merge
+    )
+    if not found:
+        return None
+    h = math.hypot(nx, ny)  # Python's hypot (the compiled one is the C library's)
     nx, ny = nx / h, ny / h
     c = max(nx * x + ny * y for x, y in lv.poly_list())
-    return nx, ny, c, sum(length[j] for j in members)
+    return nx, ny, c, total
 
 
 def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bool):

@@ -429,6 +429,57 @@ def projection_extents(proj):
     return narrow, longest
 
 
+@njit(cache=True, error_model="numpy")
+def straight_side(N, length, ox, oy, window, merge):
+    """The straight side of an outline facing ``(ox, oy)``: its edges' summed normal and length.
+
+    The pass of :func:`perception.stairs_edges.hull_line` before this kernel, in the same
+    order: candidate edges have ``N . o >= window``; each candidate scores the summed
+    length of the candidates within ``N_a . N_b >= merge`` of it (left to right); the first
+    best-scoring one's similar candidates are the side, their length-weighted normal and
+    total length summed left to right (Python's ``sum`` from 0, which adds the same way).
+
+    Args:
+        N: Unit outward edge normals (E, 2).
+        length: Edge lengths (E,) [m].
+        ox, oy: The direction the side should face (unit).
+        window, merge: Cosines of ``edge_search_deg`` (or the given window) and of
+            ``edge_merge_deg``.
+
+    Returns:
+        ``(found, nx, ny, total)``: ``found`` False when no edge is a candidate; ``(nx,
+        ny)`` the unnormalized summed normal, ``total`` the side's length [m].
+    """
+    E = N.shape[0]
+    cand = np.empty(E, dtype=np.intp)
+    m = 0
+    for i in range(E):
+        if N[i, 0] * ox + N[i, 1] * oy >= window:
+            cand[m] = i
+            m += 1
+    if m == 0:
+        return False, 0.0, 0.0, 0.0
+    best, best_score = 0, 0.0
+    for a in range(m):
+        i = cand[a]
+        score = 0.0
+        for b in range(m):
+            j = cand[b]
+            if N[i, 0] * N[j, 0] + N[i, 1] * N[j, 1] >= merge:
+                score += length[j]
+        if a == 0 or score > best_score:
+            best, best_score = a, score
+    i = cand[best]
+    nx = ny = total = 0.0
+    for b in range(m):
+        j = cand[b]
+        if N[i, 0] * N[j, 0] + N[i, 1] * N[j, 1] >= merge:
+            nx += length[j] * N[j, 0]
+            ny += length[j] * N[j, 1]
+            total += length[j]
+    return True, nx, ny, total
+
+
 __all__ = [
     "band_extent",
     "monotone_chain",
@@ -436,5 +487,6 @@ __all__ = [
     "projection_extents",
     "riser_extents",
     "riser_heights",
+    "straight_side",
     "support_gaps",
 ]

@@ -297,3 +297,50 @@ def test_projection_extents_equal_numpy():
         assert projection_extents(proj) == (width.min(), width.max())
     proj[0, 0] = np.nan
     assert np.isnan(projection_extents(proj)).all()
+
+
+def _side_reference(normals, length, outward, window, merge):
+    """The plain-Python pass of hull_line the kernel replaced."""
+    ox, oy = outward
+    cand = [i for i, (nx, ny) in enumerate(normals) if nx * ox + ny * oy >= window]
+    if not cand:
+        return False, 0.0, 0.0, 0.0
+    nc = [normals[i] for i in cand]
+    similar = [[a[0] * b[0] + a[1] * b[1] >= merge for b in nc] for a in nc]
+    scores = [sum(length[j] for j, s in zip(cand, row, strict=True) if s) for row in similar]
+    best = scores.index(max(scores))
+    members = [j for j, s in zip(cand, similar[best], strict=True) if s]
+    nx = sum(length[j] * normals[j][0] for j in members)
+    ny = sum(length[j] * normals[j][1] for j in members)
+    return True, nx, ny, sum(length[j] for j in members)
+
+
+def test_straight_side_equals_the_python_pass():
+    """Summed normal and length of the best straight side equal the plain-Python pass
+    (exact) on random outlines, boxes (ties between sides) and windows with no edge."""
+    import math
+
+    from perception.stairs_kernels import straight_side
+
+    rng = np.random.default_rng(9)
+    merge = math.cos(math.radians(8.0))
+    empty = 0
+    for i, pts in enumerate(_random_point_sets(rng, 150)):
+        poly = _hull_reference(pts)
+        if i % 5 == 0:
+            (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
+            poly = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        if len(poly) < 3:
+            continue
+        E = np.roll(poly, -1, 0) - poly
+        length = np.hypot(E[:, 0], E[:, 1])
+        N = np.column_stack([E[:, 1] / length, -E[:, 0] / length])
+        a = rng.uniform(-np.pi, np.pi)
+        outward = (math.cos(a), math.sin(a))
+        for deg in (50.0, 35.0, 5.0):
+            window = math.cos(math.radians(deg))
+            got = straight_side(N, length, outward[0], outward[1], window, merge)
+            want = _side_reference(N.tolist(), length.tolist(), outward, window, merge)
+            assert got == want
+            empty += not want[0]
+    assert empty
