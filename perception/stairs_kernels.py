@@ -480,8 +480,60 @@ def straight_side(N, length, ox, oy, window, merge):
     return True, nx, ny, total
 
 
+@njit(cache=True, error_model="numpy")
+def chain_path(z, w, gaps, cand, min_rise, max_rise, min_gap, max_gap):
+    """Longest chain of levels with rises and gaps in range, most inlier points on ties.
+
+    The dynamic programme of :func:`perception.stairs_levels.chain_levels` before this
+    kernel, in the same order: for ``j`` ascending and ``i < j`` ascending, level ``j``
+    extends the best chain ending at ``i`` when ``min_rise <= z[j] - z[i] <= max_rise``, the
+    score ``(length + 1, weight + w[j])`` beats its own (lexicographic, strictly) and
+    ``min_gap <= gaps[cand[i], cand[j]] <= max_gap``; the chain ends at the first level of
+    the best score.
+
+    Args:
+        z: Heights of the candidate levels (n,) [m], ascending.
+        w: Their inlier counts (n,).
+        gaps: Gaps between all levels (L, L) [m]; ``cand`` (n,) indexes it.
+        min_rise, max_rise, min_gap, max_gap: Bounds [m].
+
+    Returns:
+        Positions in ``cand`` of the chain, bottom to top.
+    """
+    n = z.shape[0]
+    count = np.ones(n, dtype=np.int64)
+    weight = w.copy()
+    prev = np.full(n, -1, dtype=np.intp)
+    for j in range(n):
+        for i in range(j):
+            dz = z[j] - z[i]
+            if not (min_rise <= dz <= max_rise):
+                continue
+            c, s = count[i] + 1, weight[i] + w[j]
+            if c > count[j] or (c == count[j] and s > weight[j]):
+                g = gaps[cand[i], cand[j]]
+                if min_gap <= g <= max_gap:
+                    count[j], weight[j], prev[j] = c, s, i
+    end = 0
+    for j in range(1, n):
+        if count[j] > count[end] or (count[j] == count[end] and weight[j] > weight[end]):
+            end = j
+    m = 0
+    j = end
+    while j >= 0:
+        m += 1
+        j = prev[j]
+    out = np.empty(m, dtype=np.intp)
+    j = end
+    for t in range(m - 1, -1, -1):
+        out[t] = j
+        j = prev[j]
+    return out
+
+
 __all__ = [
     "band_extent",
+    "chain_path",
     "monotone_chain",
     "prepare_batch",
     "projection_extents",

@@ -18,6 +18,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
+from perception.stairs_kernels import chain_path
 from perception.stairs_outline import Level, extents_each, gaps_and_extents, prepare_outlines
 
 
@@ -173,27 +174,18 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     n = len(cand)
     if n == 0:
         return []
-    gaps_l = gaps[cand][:, cand].tolist()
-    z = [levels[i].z for i in cand]
-    w = [levels[i].weight for i in cand]
-    best = [(1, w[j]) for j in range(n)]
-    prev = [-1] * n
-    min_rise, max_rise = cfg.min_rise, cfg.max_rise
-    min_gap, max_gap = -cfg.max_tread_overlap, cfg.max_tread_gap
-    for j in range(n):
-        for i in range(j):
-            dz = z[j] - z[i]
-            if not min_rise <= dz <= max_rise:  # most pairs: the rise is out of range
-                continue
-            score = (best[i][0] + 1, best[i][1] + w[j])
-            if score > best[j] and min_gap <= gaps_l[i][j] <= max_gap:
-                best[j], prev[j] = score, i
-    j = max(range(n), key=lambda k: best[k])
-    chain = []
-    while j >= 0:
-        chain.append(cand[j])
-        j = prev[j]
-    chain.reverse()
+    # The longest path over the candidates, compiled (perception.stairs_kernels).
+    path = chain_path(
+        np.array([levels[i].z for i in cand]),
+        np.array([levels[i].weight for i in cand], dtype=np.int64),
+        gaps,
+        np.array(cand, dtype=np.intp),
+        cfg.min_rise,
+        cfg.max_rise,
+        -cfg.max_tread_overlap,
+        cfg.max_tread_gap,
+    )
+    chain = [cand[j] for j in path.tolist()]
     if len(chain) < 3:
         return chain
     zs = [levels[i].z for i in chain]

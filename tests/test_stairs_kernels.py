@@ -344,3 +344,46 @@ def test_straight_side_equals_the_python_pass():
             assert got == want
             empty += not want[0]
     assert empty
+
+
+def _path_reference(z, w, gaps, cand, min_rise, max_rise, min_gap, max_gap):
+    n = len(cand)
+    best = [(1, w[j]) for j in range(n)]
+    prev = [-1] * n
+    for j in range(n):
+        for i in range(j):
+            score = (best[i][0] + 1, best[i][1] + w[j])
+            if (
+                min_rise <= z[j] - z[i] <= max_rise
+                and score > best[j]
+                and min_gap <= gaps[cand[i]][cand[j]] <= max_gap
+            ):
+                best[j], prev[j] = score, i
+    j = max(range(n), key=lambda k: best[k])
+    chain = []
+    while j >= 0:
+        chain.append(j)
+        j = prev[j]
+    return chain[::-1]
+
+
+def test_chain_path_equals_the_python_programme():
+    """The longest chain equals the plain-Python dynamic programme on random levels with
+    equal weights (ties) and gaps in and out of range."""
+    from perception.stairs_kernels import chain_path
+
+    rng = np.random.default_rng(10)
+    lengths = []
+    for _ in range(300):
+        L = int(rng.integers(1, 16))
+        z = np.sort(np.round(rng.uniform(0, 1.5, L), 2))
+        w = rng.integers(1, 4, L) * 100
+        gaps = np.round(rng.uniform(-0.15, 0.35, (L, L)), 2)
+        cand = sorted(rng.choice(L, int(rng.integers(1, L + 1)), replace=False).tolist())
+        got = chain_path(z[cand], w[cand], gaps, np.array(cand), 0.05, 0.30, -0.08, 0.25)
+        want = _path_reference(
+            z[cand].tolist(), w[cand].tolist(), gaps.tolist(), cand, 0.05, 0.30, -0.08, 0.25
+        )
+        assert got.tolist() == want
+        lengths.append(len(want))
+    assert max(lengths) >= 4
