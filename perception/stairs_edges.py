@@ -20,7 +20,12 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_kernels import band_extent, riser_extents, riser_heights, straight_side
+from perception.stairs_edge_kernels import (
+    band_extent,
+    riser_extents,
+    riser_heights,
+    straight_side,
+)
 from perception.stairs_outline import Level
 
 

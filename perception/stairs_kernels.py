@@ -1,7 +1,9 @@
-"""Compiled loops of the stair reconstruction's outline batches (edges, gaps, extents).
+"""Compiled loops of the stair reconstruction's outline batches (edges, gaps, extents, chain).
 
 Helpers of :mod:`perception.stairs_outline` (Oßwald et al. 2011, Sec. VI-B, stages 2 and
-4: the convex outlines of the tread planes and how far apart they are). A reconstruction
+4: the convex outlines of the tread planes and how far apart they are) and of
+:mod:`perception.stairs_levels` (the chain of levels); the riser and edge passes are in
+:mod:`perception.stairs_edge_kernels`. A reconstruction
 handles tens of outlines of tens of vertices: numpy's per-call overhead (3-5 us a call,
 tens of calls per batch) cost more than the arithmetic, so the batches are single numba
 calls here. They do the same floating-point operations, in the same order, as the numpy
@@ -272,138 +274,6 @@ def support_gaps(V, N, ang, phi, start, count):
 
 
 @njit(cache=True, error_model="numpy")
-def riser_heights(P, start, count, heights, max_height, tolerance):
-    """Lowest and highest vertex of each vertical plane's polygon and whether it may be a
-    riser: ``z1 - z0 <= max_height`` and ``min |z1 - heights| <= tolerance``.
-
-    As the numpy batch of :func:`perception.stairs_edges.make_risers` before this kernel
-    (``minimum`` / ``maximum.reduceat`` and the ``min`` over heights, NaN propagating).
-
-    Args:
-        P: Polygon vertices (n, 3) [m], polygons concatenated.
-        start, count: First vertex and number of vertices of each polygon.
-        heights: Tread heights (H,) [m], H >= 1.
-        max_height, tolerance: ``StairConfig.max_riser_height``, ``riser_top_tolerance`` [m].
-
-    Returns:
-        ``(z0, z1, ok)``, each (M,).
-    """
-    M = start.shape[0]
-    z0, z1 = np.empty(M), np.empty(M)
-    ok = np.zeros(M, dtype=np.bool_)
-    for k in range(M):
-        lo, hi = start[k], start[k] + count[k]
-        a = b = P[lo, 2]
-        for i in range(lo + 1, hi):
-            z = P[i, 2]
-            if not (a <= z or a != a):
-                a = z
-            if not (b >= z or b != b):
-                b = z
-        z0[k], z1[k] = a, b
-        near = abs(b - heights[0])
-        for h in heights[1:]:
-            d = abs(b - h)
-            if not (near <= d or near != near):
-                near = d
-        ok[k] = (b - a <= max_height) and (near <= tolerance)
-    return z0, z1, ok
-
-
-@njit(cache=True, error_model="numpy")
-def riser_extents(P, start, count, px, py, z0, z1, band):
-    """Extents along each riser's line of its polygon, of its top and of its bottom vertices.
-
-    Per polygon ``k``: ``t = px[k] x + py[k] y`` of every vertex; its smallest and largest
-    over all vertices, over those with ``z >= z1[k] - band`` (top) and those with
-    ``z <= z0[k] + band`` (bottom), as the plain-Python loop of
-    :func:`perception.stairs_edges.make_risers` before this kernel (Python's ``min`` and
-    ``max``: the first of equal values kept).
-
-    Returns:
-        (K, 6): ``t0, t1, top0, top1, bottom0, bottom1`` [m].
-    """
-    K = start.shape[0]
-    out = np.empty((K, 6))
-    for k in range(K):
-        lo, hi = start[k], start[k] + count[k]
-        top, bottom = z1[k] - band, z0[k] + band
-        a0 = a1 = b0 = b1 = c0 = c1 = np.nan
-        first_top = first_bottom = True
-        for i in range(lo, hi):
-            t = px[k] * P[i, 0] + py[k] * P[i, 1]
-            if i == lo:
-                a0 = a1 = t
-            else:
-                if t < a0:
-                    a0 = t
-                if t > a1:
-                    a1 = t
-            if P[i, 2] >= top:
-                if first_top:
-                    b0 = b1 = t
-                    first_top = False
-                else:
-                    if t < b0:
-                        b0 = t
-                    if t > b1:
-                        b1 = t
-            if P[i, 2] <= bottom:
-                if first_bottom:
-                    c0 = c1 = t
-                    first_bottom = False
-                else:
-                    if t < c0:
-                        c0 = t
-                    if t > c1:
-                        c1 = t
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4], out[k, 5] = a0, a1, b0, b1, c0, c1
-    return out
-
-
-@njit(cache=True, error_model="numpy")
-def band_extent(P, nx, ny, c, band):
-    """Extent along the line ``n . q = c`` of the outline vertices within ``band`` of it.
-
-    For outline vertices ``P`` (V, 2): ``s = nx x + ny y - c`` and ``t = nx y - ny x``;
-    the smallest and largest ``t`` of the vertices with ``-band <= s <= band``, of all
-    vertices, and the largest ``s``, as the plain-Python loop of
-    :func:`perception.stairs_edges.edge_segment` before this kernel (Python's ``min`` and
-    ``max``: the first of equal values kept).
-
-    Returns:
-        ``(found, t0, t1, all0, all1, far)``: ``found`` False when no vertex is in the band
-        (then ``t0``, ``t1`` are NaN) [m].
-    """
-    found = False
-    t0 = t1 = a0 = a1 = np.nan
-    far = -np.inf
-    for i in range(P.shape[0]):
-        x, y = P[i, 0], P[i, 1]
-        s = nx * x + ny * y - c
-        t = nx * y - ny * x
-        if i == 0:
-            a0 = a1 = t
-        else:
-            if t < a0:
-                a0 = t
-            if t > a1:
-                a1 = t
-        if -band <= s <= band:
-            if not found:
-                t0 = t1 = t
-                found = True
-            else:
-                if t < t0:
-                    t0 = t
-                if t > t1:
-                    t1 = t
-        if s > far:
-            far = s
-    return found, t0, t1, a0, a1, far
-
-
-@njit(cache=True, error_model="numpy")
 def projection_extents(proj):
     """(narrowest, longest) width of a projection table ``proj`` (V, E) [m]: per column
     ``e`` the width ``max_v proj - min_v proj``, then the smallest and largest width, as
@@ -427,57 +297,6 @@ def projection_extents(proj):
             if not (longest >= w or longest != longest):
                 longest = w
     return narrow, longest
-
-
-@njit(cache=True, error_model="numpy")
-def straight_side(N, length, ox, oy, window, merge):
-    """The straight side of an outline facing ``(ox, oy)``: its edges' summed normal and length.
-
-    The pass of :func:`perception.stairs_edges.hull_line` before this kernel, in the same
-    order: candidate edges have ``N . o >= window``; each candidate scores the summed
-    length of the candidates within ``N_a . N_b >= merge`` of it (left to right); the first
-    best-scoring one's similar candidates are the side, their length-weighted normal and
-    total length summed left to right (Python's ``sum`` from 0, which adds the same way).
-
-    Args:
-        N: Unit outward edge normals (E, 2).
-        length: Edge lengths (E,) [m].
-        ox, oy: The direction the side should face (unit).
-        window, merge: Cosines of ``edge_search_deg`` (or the given window) and of
-            ``edge_merge_deg``.
-
-    Returns:
-        ``(found, nx, ny, total)``: ``found`` False when no edge is a candidate; ``(nx,
-        ny)`` the unnormalized summed normal, ``total`` the side's length [m].
-    """
-    E = N.shape[0]
-    cand = np.empty(E, dtype=np.intp)
-    m = 0
-    for i in range(E):
-        if N[i, 0] * ox + N[i, 1] * oy >= window:
-            cand[m] = i
-            m += 1
-    if m == 0:
-        return False, 0.0, 0.0, 0.0
-    best, best_score = 0, 0.0
-    for a in range(m):
-        i = cand[a]
-        score = 0.0
-        for b in range(m):
-            j = cand[b]
-            if N[i, 0] * N[j, 0] + N[i, 1] * N[j, 1] >= merge:
-                score += length[j]
-        if a == 0 or score > best_score:
-            best, best_score = a, score
-    i = cand[best]
-    nx = ny = total = 0.0
-    for b in range(m):
-        j = cand[b]
-        if N[i, 0] * N[j, 0] + N[i, 1] * N[j, 1] >= merge:
-            nx += length[j] * N[j, 0]
-            ny += length[j] * N[j, 1]
-            total += length[j]
-    return True, nx, ny, total
 
 
 @njit(cache=True, error_model="numpy")
@@ -532,13 +351,13 @@ def chain_path(z, w, gaps, cand, min_rise, max_rise, min_gap, max_gap):
 
 
 __all__ = [
-    "band_extent",
+    "NOT_HULLED",
+    "PREPARED",
+    "REPEATED",
+    "STILL_DENTED",
     "chain_path",
     "monotone_chain",
     "prepare_batch",
     "projection_extents",
-    "riser_extents",
-    "riser_heights",
-    "straight_side",
     "support_gaps",
 ]

@@ -1,5 +1,5 @@
-"""The stair reconstruction's compiled outline batches equal the numpy / plain-Python code
-they replace, bit for bit (perception.stairs_kernels)."""
+"""The stair reconstruction's compiled batches equal the numpy / plain-Python code they
+replace, bit for bit (perception.stairs_kernels, perception.stairs_edge_kernels)."""
 
 from __future__ import annotations
 
@@ -209,7 +209,7 @@ def test_riser_kernels_equal_the_numpy_and_python_code():
     and the plain-Python loop the kernels replaced (exact)."""
     import math
 
-    from perception.stairs_kernels import riser_extents, riser_heights
+    from perception.stairs_edge_kernels import riser_extents, riser_heights
 
     rng = np.random.default_rng(6)
     polys = []
@@ -263,7 +263,7 @@ def test_band_extent_equals_the_python_loop():
     """Band extents, all-vertex extents and the farthest distance equal the plain-Python
     loop the kernel replaced (exact), with and without vertices in the band, on
     contiguous, reversed and sliced outlines."""
-    from perception.stairs_kernels import band_extent
+    from perception.stairs_edge_kernels import band_extent
 
     rng = np.random.default_rng(7)
     seen_empty = seen_band = 0
@@ -320,7 +320,7 @@ def test_straight_side_equals_the_python_pass():
     (exact) on random outlines, boxes (ties between sides) and windows with no edge."""
     import math
 
-    from perception.stairs_kernels import straight_side
+    from perception.stairs_edge_kernels import straight_side
 
     rng = np.random.default_rng(9)
     merge = math.cos(math.radians(8.0))
