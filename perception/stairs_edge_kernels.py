@@ -212,4 +212,22 @@ def straight_side(N, length, ox, oy, window, merge):
     return True, nx, ny, total
 
 
-__all__ = ["band_extent", "riser_extents", "riser_heights", "straight_side"]
+@njit(cache=True, error_model="numpy")
+def line_offsets(P, nx, ny, c):
+    """Signed distances ``d = nx x + ny y - c`` of outline vertices ``P`` (V, 2) from a line:
+    the smallest ``|d|`` and the mean ``d`` [m], as the plain-Python
+    ``min(abs(v) for v in d)`` and ``sum(d) / len(d)`` of
+    :func:`perception.stairs_edges.attach_risers` before this kernel (summed left to right
+    from 0)."""
+    near = np.inf
+    total = 0.0
+    for i in range(P.shape[0]):
+        d = nx * P[i, 0] + ny * P[i, 1] - c
+        a = abs(d)
+        if i == 0 or a < near:
+            near = a
+        total += d
+    return near, total / P.shape[0]
+
+
+__all__ = ["band_extent", "line_offsets", "riser_extents", "riser_heights", "straight_side"]

@@ -22,6 +22,7 @@ from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
 from perception.stairs_edge_kernels import (
     band_extent,
+    line_offsets,
     riser_extents,
     riser_heights,
     straight_side,
@@ -126,9 +127,7 @@ def attach_risers(
             if below is not None and r.zmin < below.z - cfg.riser_top_tolerance:
                 continue
             (nx, ny), c = r.n_xy, r.c_xy
-            d = [nx * x + ny * y - c for x, y in lv.poly_list()]
-            near = min(abs(v) for v in d)
-            side = sum(d) / len(d)
+            near, side = line_offsets(lv.poly, nx, ny, c)  # nearest and mean offset [m]
             if near > cfg.riser_max_distance or abs(side) < cfg.edge_band:
                 continue
             if ref is not None and (nx * ref[0] + ny * ref[1] - c) * side > 0:

@@ -387,3 +387,17 @@ def test_chain_path_equals_the_python_programme():
         assert got.tolist() == want
         lengths.append(len(want))
     assert max(lengths) >= 4
+
+
+def test_line_offsets_equal_the_python_sums():
+    """Nearest and mean offsets from a line equal the plain-Python min / sum (exact)."""
+    from perception.stairs_edge_kernels import line_offsets
+
+    rng = np.random.default_rng(11)
+    for pts in _random_point_sets(rng, 100):
+        poly = _hull_reference(pts)
+        a = rng.uniform(-np.pi, np.pi)
+        nx, ny, c = float(np.cos(a)), float(np.sin(a)), float(rng.uniform(-2, 2))
+        d = [nx * x + ny * y - c for x, y in poly.tolist()]
+        assert line_offsets(poly, nx, ny, c) == (min(abs(v) for v in d), sum(d) / len(d))
+        assert line_offsets(poly[::-1], nx, ny, c)[0] == min(abs(v) for v in d)
