@@ -79,23 +79,24 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
         cfg.max_riser_height,
         cfg.riser_top_tolerance,
     )
-    keep = np.flatnonzero(ok).tolist()
-    if not keep:
+    keep = np.flatnonzero(ok)
+    if not len(keep):
         return []
+    z0, z1 = z0[keep], z1[keep]
     # The line direction perpendicular to the normal in xy, by Python's math.hypot (the
     # compiled hypot is the C library's, which may differ in the last bit).
     px, py = [], []
-    for k in keep:
+    for k in keep.tolist():
         nx, ny = float(vertical[k].normal[0]), float(vertical[k].normal[1])
         h = math.hypot(nx, ny)
         px.append(-ny / h)
         py.append(nx / h)
     ext = riser_extents(
-        P, starts[keep], counts[keep], np.array(px), np.array(py), z0[keep], z1[keep], cfg.edge_band
+        P, starts[keep], counts[keep], np.array(px), np.array(py), z0, z1, cfg.edge_band
     ).tolist()
     out = []
     for k, zlo, zhi, (t0, t1, a0, a1, b0, b1) in zip(
-        keep, z0[keep].tolist(), z1[keep].tolist(), ext, strict=True
+        keep.tolist(), z0.tolist(), z1.tolist(), ext, strict=True
     ):
         if t1 - t0 < cfg.min_riser_width:
             continue
