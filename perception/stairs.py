@@ -118,10 +118,11 @@ def reconstruct(
     cos_h = math.cos(math.radians(cfg.horizontal_max_tilt_deg))
     sin_v = math.sin(math.radians(cfg.vertical_max_tilt_deg))
     horizontal, vertical = [], []
+    max_rms = cfg.max_plane_rms
     for p in planes:
-        if len(p.polygon) < 3 or p.rms > cfg.max_plane_rms:
+        if len(p.polygon) < 3 or p.rms > max_rms:
             continue
-        nz = abs(float(p.normal[2]))
+        nz = abs(p.normal.item(2))
         if nz >= cos_h:
             horizontal.append(p)
         elif nz <= sin_v:
@@ -194,11 +195,13 @@ def reconstruct(
         if landing:
             depth, width, (ux, uy) = r["far"], r["front_width"], r["n_f"]
             rel = (lv.poly - m_f) @ np.array([ux, uy])
-            outline = convex_hull_xy(np.concatenate([r["f"], lv.poly[rel > cfg.edge_band]]))
+            outline = convex_hull_xy(
+                np.concatenate([r["f"], lv.poly[rel > cfg.edge_band]])
+            ).tolist()
         else:
             depth, width = r["depth"], r["width"]
             (f0, f1), (b0, b1) = r["f"], r["b"]
-            outline = np.array([f0, b0, b1, f1])  # right-front, right-back, left-back, left-front
+            outline = [f0, b0, b1, f1]  # right-front, right-back, left-back, left-front
         p_f = m_f if landing else r["p_f"]  # where the walking line crosses the front edge
         c_xy = (p_f[0] + ux * depth / 2, p_f[1] + uy * depth / 2)
         conf = cfg.confidence_no_riser + cfg.confidence_per_riser * (r["risers"] + landing)
@@ -213,7 +216,7 @@ def reconstruct(
                 rise=float(r["rise"]),
                 depth=float(depth),
                 width=float(width),
-                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline.tolist()]),
+                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline]),
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
             )
