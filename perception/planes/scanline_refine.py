@@ -30,7 +30,7 @@ from perception.planes.scanline_fit import (
     plane_weights,
     region_planes,
 )
-from perception.planes.scanline_sort import argsort
+from perception.planes.scanline_sort import argsort_positive
 
 
 @njit(cache=True, error_model="numpy")
@@ -72,7 +72,7 @@ def _distinct(codes):
     """The distinct values of int64 ``codes`` (< 2**53), ascending."""
     out = np.empty(len(codes), np.int64)
     k = 0
-    for t in argsort(codes.astype(np.float64)):
+    for t in argsort_positive(codes.astype(np.float64)):  # codes a * num + b > 0
         if k == 0 or codes[t] != out[k - 1]:
             out[k] = codes[t]
             k += 1
@@ -122,7 +122,7 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
         done = np.zeros(num, np.bool_)
         into = np.arange(num)
         merged = False
-        for p in argsort(ratio):  # stable: as np.argsort(kind='mergesort')
+        for p in argsort_positive(ratio):  # stable: as np.argsort(kind='mergesort')
             if ratio[p] > merge_factor:
                 break
             a, b = pairs[p] // num, pairs[p] % num
