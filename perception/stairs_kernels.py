@@ -113,6 +113,22 @@ def _edges(P, lo, c, E, length, N):
 
 
 @njit(cache=True, error_model="numpy")
+def _pack(status, flip, dented, fixed, start, count, O, length, N):
+    """Two arrays instead of eight: each array a compiled function returns is boxed with
+    its own unpickled dtype (about 1 us a call)."""
+    L, m = start.shape[0], O.shape[0]
+    ints = np.empty((L, 5), dtype=np.int64)
+    for k in range(L):
+        ints[k, 0], ints[k, 1], ints[k, 2] = flip[k], dented[k], fixed[k]
+        ints[k, 3], ints[k, 4] = start[k], count[k]
+    geom = np.empty((m, 5))
+    for i in range(m):
+        geom[i, 0], geom[i, 1], geom[i, 2], geom[i, 3] = O[i, 0], O[i, 1], N[i, 0], N[i, 1]
+        geom[i, 4] = length[i]
+    return status, ints, geom
+
+
+@njit(cache=True, error_model="numpy")
 def prepare_batch(V, start, count, hull_max):
     """Orientation, edges, lengths and outward normals of all outlines; dented ones hulled.
 
@@ -137,11 +153,11 @@ def prepare_batch(V, start, count, hull_max):
         hull_max: Largest dented outline hulled here (-1: none).
 
     Returns:
-        ``(status, flip, dented, fixed, O, start2, count2, E, length, N)``: the outcome
-        (:data:`PREPARED`, ...), the first pass's flips and dents (L,), ``fixed[k]`` when
-        outline ``k``'s final vertices are ``O[start2[k] : start2[k] + count2[k]]`` (hulled,
-        or reversed in the second pass), the final oriented vertices ``O`` and their edges
-        ``E``, ``length``, ``N`` (rows as ``O``).
+        ``(status, ints, geom)``: the outcome (:data:`PREPARED`, ...); per outline (L, 5)
+        ``flip``, ``dented`` (the first pass's), ``fixed`` (its final vertices are
+        ``O[start2 : start2 + count2]``: hulled, or reversed in the second pass),
+        ``start2``, ``count2``; per final vertex (m, 5) the oriented vertices ``O`` (x, y),
+        their edges' outward normals ``N`` (x, y) and lengths.
     """
     n, L = V.shape[0], start.shape[0]
     O = np.empty((n, 2))
@@ -158,12 +174,12 @@ def prepare_batch(V, start, count, hull_max):
         repeated |= r
         dented[k] = d
     if repeated:
-        return REPEATED, flip, dented, fixed, O, start, count, E, length, N
+        return _pack(REPEATED, flip, dented, fixed, start, count, O, length, N)
     if not dented.any():
-        return PREPARED, flip, dented, fixed, O, start, count, E, length, N
+        return _pack(PREPARED, flip, dented, fixed, start, count, O, length, N)
     for k in range(L):
         if dented[k] and count[k] > hull_max:
-            return NOT_HULLED, flip, dented, fixed, O, start, count, E, length, N
+            return _pack(NOT_HULLED, flip, dented, fixed, start, count, O, length, N)
     V2 = np.empty((n, 2))
     start2 = np.empty(L, dtype=np.intp)
     count2 = np.empty(L, dtype=np.intp)
@@ -191,7 +207,7 @@ def prepare_batch(V, start, count, hull_max):
         r, d = _edges(O2, start2[k], count2[k], E2, length2, N2)
         bad |= r or d
     status = STILL_DENTED if bad else PREPARED
-    return status, flip, dented, fixed, O2, start2, count2, E2, length2, N2
+    return _pack(status, flip, dented, fixed, start2, count2, O2, length2, N2)
 
 
 @njit(cache=True, error_model="numpy")

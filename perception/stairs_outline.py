@@ -54,7 +54,7 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
 class Level:
     """One candidate tread: same-height, touching horizontal planes merged.
 
-    The edge arrays (``edges``, ``lengths``, ``normals``) are filled, for all levels at
+    The edge arrays (``lengths``, ``normals``) are filled, for all levels at
     once, by :func:`prepare_outlines`. The outline of merged planes (their convex hull)
     is computed on first use: the floor and levels below it never need one.
     """
@@ -67,11 +67,9 @@ class Level:
         "normal",
         "offset",
         "weight",
-        "edges",
         "lengths",
         "normals",
         "_list",
-        "_edge_lists",
     )
 
     def __init__(self, planes: list[Plane]):
@@ -95,8 +93,8 @@ class Level:
         self.weight = weight
         self.z = point[2]
         self.cxy = (point[0], point[1])
-        self.normals = self.edges = self.lengths = None
-        self._list = self._edge_lists = None
+        self.normals = self.lengths = None
+        self._list = None
 
     @property
     def poly(self) -> np.ndarray:
@@ -109,20 +107,14 @@ class Level:
 
     @poly.setter
     def poly(self, value: np.ndarray) -> None:
-        self._poly, self._list, self._edge_lists = value, None, None
-        self.normals = self.edges = self.lengths = None
+        self._poly, self._list = value, None
+        self.normals = self.lengths = None
 
     def poly_list(self) -> list:
         """The outline as a list of [x, y] (cached)."""
         if self._list is None:
             self._list = self.poly.tolist()
         return self._list
-
-    def edge_lists(self) -> tuple[list, list]:
-        """The prepared outline's edge normals (as [nx, ny]) and lengths as lists (cached)."""
-        if self._edge_lists is None:
-            self._edge_lists = (self.normals.tolist(), self.lengths.tolist())
-        return self._edge_lists
 
     def z_at(self, q):
         """Height of the level's plane above xy points (..., 2) [m]."""
@@ -138,7 +130,7 @@ class Level:
 
 def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:
     """Orient every outline counter-clockwise, drop repeated vertices, replace dented
-    outlines by their convex hulls, and store each level's edges, their lengths and unit
+    outlines by their convex hulls, and store each level's edge lengths and unit
     outward normals (batched over all levels; levels already prepared are skipped;
     ``convex``: the hulls were just taken, do not take them again).
 
@@ -160,9 +152,11 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
     # clockwise outlines are taken in reverse order (same vertices, so no new repeats);
     # outlines with reflex vertices (an outline projected onto a tilted plane may dent by a
     # fraction of a millimetre) become their convex hulls, as the gaps need.
-    status, flip, dented, fixed, O, start2, count2, E, length, N = prepare_batch(
+    status, ints, geom = prepare_batch(
         np.concatenate(polys), start, count, -1 if convex else _KERNEL_HULL_MAX
     )
+    flip, dented, fixed, start2 = ints[:, 0], ints[:, 1], ints[:, 2], ints[:, 3]
+    O, N, length = geom[:, 0:2], geom[:, 2:4], geom[:, 4]
     for k in np.flatnonzero(flip).tolist():
         levels[k]._poly, levels[k]._list = polys[k][::-1], None
     if status == REPEATED:  # repeated vertices (rare)
@@ -183,9 +177,8 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
         return _prepare_each(levels)
     for k, lv in enumerate(levels):
         lo, hi = bounds[k], bounds[k + 1]
-        lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
-        lv._edge_lists = None
-    return (O, N, start2, count2) if L == everyone else None
+        lv.lengths, lv.normals = length[lo:hi], N[lo:hi]
+    return (O, N, start2, ints[:, 4]) if L == everyone else None
 
 
 def _prepare_each(levels: list[Level]) -> None:
@@ -201,7 +194,7 @@ def _prepare_each(levels: list[Level]) -> None:
         lv.poly = poly
         e = np.roll(poly, -1, 0) - poly
         length = np.hypot(e[:, 0], e[:, 1])
-        lv.edges, lv.lengths = e, length
+        lv.lengths = length
         lv.normals = e[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
 
 

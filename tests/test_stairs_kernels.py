@@ -89,6 +89,14 @@ def _oriented(polys):
     return out
 
 
+def _unpacked(result):
+    """prepare_batch's packed arrays as (status, flip, dented, fixed, O, start2, count2,
+    length, N)."""
+    status, ints, geom = result
+    flip, dented, fixed, start2, count2 = ints.T
+    return status, flip, dented, fixed, geom[:, 0:2], start2, count2, geom[:, 4], geom[:, 2:4]
+
+
 def test_prepare_batch_equals_the_numpy_batch():
     """Convex outlines, half clockwise: orientation flags, edges, lengths and normals equal
     the numpy expressions (exact), nothing hulled."""
@@ -96,17 +104,18 @@ def test_prepare_batch_equals_the_numpy_batch():
 
     polys = _outlines(np.random.default_rng(1), 0)
     V, start, count = _batch(polys)
-    status, flip, dented, fixed, O, start2, count2, E, length, N = prepare_batch(
-        V, start, count, 64
+    status, flip, dented, fixed, O, start2, count2, length, N = _unpacked(
+        prepare_batch(V, start, count, 64)
     )
     assert status == PREPARED and not dented.any() and not fixed.any()
     oriented = _oriented(polys)
-    np.testing.assert_array_equal(flip, [o is not p for o, p in zip(oriented, polys, strict=True)])
+    reversed_ = [o is not p for o, p in zip(oriented, polys, strict=True)]
+    np.testing.assert_array_equal(flip.astype(bool), reversed_)
     assert flip.any() and not flip.all()
     V_ref = np.concatenate(oriented)
-    E_ref, length_ref, N_ref, reflex = _numpy_edges(V_ref, start, count)
+    _, length_ref, N_ref, reflex = _numpy_edges(V_ref, start, count)
     assert not reflex.any()
-    for got, want in ((O, V_ref), (E, E_ref), (length, length_ref), (N, N_ref)):
+    for got, want in ((O, V_ref), (length, length_ref), (N, N_ref)):
         assert got.tobytes() == want.tobytes()
 
 
@@ -117,19 +126,19 @@ def test_prepare_batch_hulls_dented_outlines_as_the_python_pass():
 
     polys = _outlines(np.random.default_rng(4), 4)
     V, start, count = _batch(polys)
-    status, flip, dented, fixed, O, start2, count2, E, length, N = prepare_batch(
-        V, start, count, 64
+    status, flip, dented, fixed, O, start2, count2, length, N = _unpacked(
+        prepare_batch(V, start, count, 64)
     )
     oriented = _oriented(polys)
     reflex = _numpy_edges(np.concatenate(oriented), start, count)[3]
-    np.testing.assert_array_equal(dented, np.logical_or.reduceat(reflex, start))
+    np.testing.assert_array_equal(dented.astype(bool), np.logical_or.reduceat(reflex, start))
     assert status == PREPARED and dented.any() and not dented.all()
-    final = [_hull_reference(o) if d else o for o, d in zip(oriented, dented, strict=True)]
+    final = [_hull_reference(o) if d else o for o, d in zip(oriented, dented.tolist(), strict=True)]
     np.testing.assert_array_equal(fixed, dented)
     np.testing.assert_array_equal(count2, [len(f) for f in final])
     V_ref = np.concatenate(final)
-    E_ref, length_ref, N_ref, _ = _numpy_edges(V_ref, start2, count2)
-    for got, want in ((O, V_ref), (E, E_ref), (length, length_ref), (N, N_ref)):
+    _, length_ref, N_ref, _ = _numpy_edges(V_ref, start2, count2)
+    for got, want in ((O, V_ref), (length, length_ref), (N, N_ref)):
         assert got.tobytes() == want.tobytes()
     # Without hulling in the kernel (hull_max -1) the dents are reported for Qhull.
     assert prepare_batch(V, start, count, -1)[0] == NOT_HULLED
