@@ -11,6 +11,7 @@ Conventions: world z up; outlines are convex, counter-clockwise seen from above,
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -145,40 +146,43 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
         return None
     L = len(levels)
     polys = [lv.poly for lv in levels]
-    count = np.array([len(p) for p in polys])
-    start = np.zeros(L, dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
+    counts = [len(p) for p in polys]
+    start = np.array([0, *itertools.accumulate(counts[:-1])], dtype=np.intp)
     # Both passes in one compiled call (perception.stairs_kernels.prepare_batch):
     # clockwise outlines are taken in reverse order (same vertices, so no new repeats);
     # outlines with reflex vertices (an outline projected onto a tilted plane may dent by a
     # fraction of a millimetre) become their convex hulls, as the gaps need.
     status, ints, geom = prepare_batch(
-        np.concatenate(polys), start, count, -1 if convex else _KERNEL_HULL_MAX
+        np.concatenate(polys),
+        start,
+        np.array(counts, dtype=np.intp),
+        -1 if convex else _KERNEL_HULL_MAX,
     )
-    flip, dented, fixed, start2 = ints[:, 0], ints[:, 1], ints[:, 2], ints[:, 3]
+    rows = ints.tolist()  # per outline: flip, dented, fixed, start2, count2
     O, N, length = geom[:, 0:2], geom[:, 2:4], geom[:, 4]
-    for k in np.flatnonzero(flip).tolist():
-        levels[k]._poly, levels[k]._list = polys[k][::-1], None
+    for k, row in enumerate(rows):
+        if row[0]:
+            levels[k]._poly, levels[k]._list = polys[k][::-1], None
     if status == REPEATED:  # repeated vertices (rare)
         return _prepare_each(levels)
     if status == NOT_HULLED:  # hulls by scipy's Qhull (convex_hull_xy), then a second pass
         if convex:
             return _prepare_each(levels)
-        for k in np.flatnonzero(dented).tolist():
-            hull = convex_hull_xy(levels[k].poly)
-            if len(hull) >= 3:
-                levels[k]._poly, levels[k]._list = hull, None
+        for k, row in enumerate(rows):
+            if row[1]:
+                hull = convex_hull_xy(levels[k].poly)
+                if len(hull) >= 3:
+                    levels[k]._poly, levels[k]._list = hull, None
         batch = prepare_outlines(levels, convex=True)
         return batch if L == everyone else None
-    bounds = np.append(start2, len(O)).tolist()
-    for k in np.flatnonzero(fixed).tolist():
-        levels[k]._poly, levels[k]._list = O[bounds[k] : bounds[k + 1]], None
+    for k, (_, _, fixed, lo, c) in enumerate(rows):
+        if fixed:
+            levels[k]._poly, levels[k]._list = O[lo : lo + c], None
     if status == STILL_DENTED:
         return _prepare_each(levels)
-    for k, lv in enumerate(levels):
-        lo, hi = bounds[k], bounds[k + 1]
-        lv.lengths, lv.normals = length[lo:hi], N[lo:hi]
-    return (O, N, start2, ints[:, 4]) if L == everyone else None
+    for lv, (_, _, _, lo, c) in zip(levels, rows, strict=True):
+        lv.lengths, lv.normals = length[lo : lo + c], N[lo : lo + c]
+    return (O, N, ints[:, 3], ints[:, 4]) if L == everyone else None
 
 
 def _prepare_each(levels: list[Level]) -> None:
