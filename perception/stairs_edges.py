@@ -14,6 +14,7 @@ Conventions: edge lines are ``n . q = c`` in xy with unit ``n`` [m].
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -67,9 +68,9 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
     if not vertical or not heights:
         return []
     polys = [p.polygon for p in vertical]
-    counts = np.array([len(p) for p in polys])
-    starts = np.zeros(len(polys), dtype=np.intp)
-    np.cumsum(counts[:-1], out=starts[1:])
+    sizes = [len(p) for p in polys]
+    counts = np.array(sizes, dtype=np.intp)
+    starts = np.array([0, *itertools.accumulate(sizes[:-1])], dtype=np.intp)
     P = np.concatenate(polys)
     z0, z1, ok = riser_heights(
         P,

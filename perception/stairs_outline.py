@@ -226,9 +226,9 @@ def gaps_and_extents(
     if batch is not None:
         V, N, start, count = batch
     else:
-        count = np.array([len(lv.poly) for lv in levels])
-        start = np.zeros(len(levels), dtype=np.intp)
-        np.cumsum(count[:-1], out=start[1:])
+        sizes = [len(lv.poly) for lv in levels]
+        count = np.array(sizes, dtype=np.intp)
+        start = np.array([0, *itertools.accumulate(sizes[:-1])], dtype=np.intp)
         V = np.concatenate([lv.poly for lv in levels])
         N = np.concatenate([lv.normals for lv in levels])
     two_pi = 2.0 * np.pi
