@@ -366,11 +366,52 @@ def chain_path(z, w, gaps, cand, min_rise, max_rise, min_gap, max_gap):
     return out
 
 
+@njit(cache=True, error_model="numpy")
+def block_minima(G, perm, starts):
+    """Gaps between merged levels: the smallest gap between their planes.
+
+    ``numpy.minimum.reduceat(numpy.minimum.reduceat(G[perm][:, perm], starts, axis=0),
+    starts, axis=1)`` of :func:`perception.stairs_levels.group_levels` before this kernel,
+    in the same order (rows within a block first, then columns; NaN propagating).
+
+    Args:
+        G: Gaps between planes (P, P) [m].
+        perm: The planes level by level (P,); level ``a`` spans ``starts[a]`` to the next.
+        starts: First position of each level in ``perm`` (C,).
+
+    Returns:
+        (C, C) gaps between levels [m].
+    """
+    n, C = perm.shape[0], starts.shape[0]
+    R = np.empty((C, n))
+    for a in range(C):
+        lo, hi = starts[a], (starts[a + 1] if a + 1 < C else n)
+        for j in range(n):
+            g = G[perm[lo], perm[j]]
+            for i in range(lo + 1, hi):
+                x = G[perm[i], perm[j]]
+                if not (g <= x or g != g):
+                    g = x
+            R[a, j] = g
+    out = np.empty((C, C))
+    for a in range(C):
+        for b in range(C):
+            lo, hi = starts[b], (starts[b + 1] if b + 1 < C else n)
+            g = R[a, lo]
+            for j in range(lo + 1, hi):
+                x = R[a, j]
+                if not (g <= x or g != g):
+                    g = x
+            out[a, b] = g
+    return out
+
+
 __all__ = [
     "NOT_HULLED",
     "PREPARED",
     "REPEATED",
     "STILL_DENTED",
+    "block_minima",
     "chain_path",
     "monotone_chain",
     "prepare_batch",

@@ -18,7 +18,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_kernels import chain_path
+from perception.stairs_kernels import block_minima, chain_path
 from perception.stairs_outline import Level, extents_each, gaps_and_extents, prepare_outlines
 
 
@@ -84,11 +84,10 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
         return levels, None, None, None
     if len(clusters) == len(singles):
         perm = [c[0] for c in clusters]
-        return levels, G[np.ix_(perm, perm)], narrow[perm], longest[perm]
+        return levels, G[perm][:, perm], narrow[perm], longest[perm]
     perm = [i for c in clusters for i in c]
     starts = [0, *itertools.accumulate(len(c) for c in clusters[:-1])]
-    Gp = G[perm][:, perm]
-    gaps = np.minimum.reduceat(np.minimum.reduceat(Gp, starts, axis=0), starts, axis=1)
+    gaps = block_minima(G, np.array(perm, dtype=np.intp), np.array(starts, dtype=np.intp))
     # NB: indexed by position in ``perm``, not by plane (so since 522f926); a single-plane
     # level whose position differs from its plane's index (1 of 46 merging scans
     # recorded) takes another plane's extents. Kept as it is: output unchanged here.

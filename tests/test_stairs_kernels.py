@@ -410,3 +410,19 @@ def test_line_offsets_equal_the_python_sums():
         d = [nx * x + ny * y - c for x, y in poly.tolist()]
         assert line_offsets(poly, nx, ny, c) == (min(abs(v) for v in d), sum(d) / len(d))
         assert line_offsets(poly[::-1], nx, ny, c)[0] == min(abs(v) for v in d)
+
+
+def test_block_minima_equal_numpy_reduceat():
+    """Gaps between merged levels equal numpy's two minimum.reduceat passes (exact)."""
+    from perception.stairs_kernels import block_minima
+
+    rng = np.random.default_rng(12)
+    for _ in range(100):
+        P = int(rng.integers(2, 20))
+        G = rng.normal(size=(P, P))
+        perm = rng.permutation(P)
+        cuts = np.sort(rng.choice(np.arange(1, P), int(rng.integers(0, P - 1)), replace=False))
+        starts = np.concatenate([[0], cuts]).astype(np.intp)
+        Gp = G[perm][:, perm]
+        want = np.minimum.reduceat(np.minimum.reduceat(Gp, starts, axis=0), starts, axis=1)
+        assert block_minima(G, perm.astype(np.intp), starts).tobytes() == want.tobytes()
