@@ -38,16 +38,19 @@ def _turn(line_f, line_b) -> float:
     )
 
 
-def winder_runs(results: list[dict], cfg: StairConfig) -> list[list[int]]:
+def winder_runs(results: list[dict], cfg: StairConfig, turns=None) -> list[list[int]]:
     """Indices of the runs (length >= 1) of consecutive winders turning in one sense.
 
-    ``results`` hold per tread ``k`` (chain position), ``line_f`` and ``line_b``.
+    ``results`` hold per tread ``k`` (chain position), ``line_f`` and ``line_b``;
+    ``turns``: their front-to-back turns [rad], if known.
     """
+    if turns is None:
+        turns = [_turn(r["line_f"], r["line_b"]) for r in results]
     min_turn = math.radians(cfg.winder_min_turn_deg)
     runs: list[list[int]] = []
     last_sign, last_k = 0, None
     for i, r in enumerate(results):
-        t = _turn(r["line_f"], r["line_b"])
+        t = turns[i]
         sign = 0 if abs(t) < min_turn else (1 if t > 0 else -1)
         if sign and sign == last_sign and last_k is not None and r["k"] == last_k + 1:
             runs[-1].append(i)
@@ -97,15 +100,17 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
     Each result holds ``k``, ``line_f``, ``line_b`` (normals along the ascent), the edges
     ``f`` and ``b`` (end points), the ascent ``u``; ``p_f`` and ``depth`` are replaced.
     """
-    for run in winder_runs(results, cfg):
-        rs = [results[i] for i in run]
-        seen = [r for r in rs if not r.get("partial")]
+    turns = [_turn(r["line_f"], r["line_b"]) for r in results]  # once per tread
+    for run in winder_runs(results, cfg, turns):
+        rs = [(results[i], turns[i]) for i in run]
+        seen = [(r, t) for r, t in rs if not r.get("partial")]
         if not seen:
             continue
-        turn = sorted(_turn(r["line_f"], r["line_b"]) for r in seen)[len(seen) // 2]
+        turn = sorted(t for _, t in seen)[len(seen) // 2]
         # Winders turning unlike the run (an edge from a ragged outline) keep their own.
         tol = math.radians(cfg.winder_turn_tolerance_deg)
-        seen = [r for r in seen if abs(_turn(r["line_f"], r["line_b"]) - turn) <= tol]
+        seen = [r for r, t in seen if abs(t - turn) <= tol]
+        rs = [r for r, _ in rs]
         axis = _axis([ln for r in seen for ln in (r["line_f"][:3], r["line_b"][:3])])
         if axis is None:
             continue
