@@ -211,7 +211,7 @@ def prepare_batch(V, start, count, hull_max):
 
 
 @njit(cache=True, error_model="numpy")
-def support_gaps(V, N, ang, phi, start, count):
+def support_gaps(V, N, atan, start, count):
     """Separations of every outline from every other's edges, and widths across own edges.
 
     The sorted support-vertex search of :func:`perception.stairs_outline.gaps_and_extents`
@@ -222,19 +222,29 @@ def support_gaps(V, N, ang, phi, start, count):
     numpy's global ``searchsorted``, each outline's sorted keys are walked once by the
     queries in ascending order (``8 b + phi`` rises with ``phi``): one pass per outline.
 
+    The angles' remainders (``% 2 pi``) are taken here with Python's float modulo, the
+    same algorithm as numpy's ``remainder`` (fmod, then the sign fix-up); the gaps are
+    symmetrised (``numpy.maximum(G, G.T)``) and the widths reduced per outline
+    (``minimum`` / ``maximum.reduceat``) here too, with numpy's NaN rules.
+
     Args:
         V: Vertices (n, 2) [m] of counter-clockwise convex outlines, concatenated.
         N: Unit outward normal (n, 2) of edge ``i`` (from vertex ``i``).
-        ang: Angle of each normal in [0, 2 pi) [rad].
-        phi: Angle of each reversed normal, ``(ang + pi) % 2 pi`` [rad].
+        atan: ``numpy.arctan2(N[:, 1], N[:, 0])`` [rad] (numpy's, as before this kernel).
         start, count: First vertex and number of vertices of each outline.
 
     Returns:
-        ``(G (L, L), own (n,))``: ``G[a, b]``, the largest separation of outline ``b``
-        beyond the edges of ``a`` [m]; ``own[i]``, the width of edge ``i``'s outline
-        across that edge [m].
+        ``(G (L, L), narrow (L,), longest (L,))``: ``G[a, b]``, the larger of the largest
+        separation of outline ``b`` beyond the edges of ``a`` and of ``a`` beyond those of
+        ``b`` [m]; the narrowest and longest width of each outline across its own edges [m].
     """
     n, L = V.shape[0], start.shape[0]
+    two_pi = 2.0 * np.pi
+    ang = np.empty(n)
+    phi = np.empty(n)  # the direction -n_e of every edge
+    for i in range(n):
+        ang[i] = atan[i] % two_pi
+        phi[i] = (ang[i] + np.pi) % two_pi
     sup = np.empty(n)
     key = np.empty(n)
     for k in range(L):
@@ -286,7 +296,23 @@ def support_gaps(V, N, ang, phi, start, count):
             G[a, b] = g
         for e in range(lo, hi):
             own[e] = -M[a, e]
-    return G, own
+    narrow, longest = np.empty(L), np.empty(L)
+    for a in range(L):  # numpy.minimum / maximum.reduceat of own
+        lo, hi = start[a], start[a] + count[a]
+        mn = mx = own[lo]
+        for e in range(lo + 1, hi):
+            v = own[e]
+            if not (mn <= v or mn != mn):
+                mn = v
+            if not (mx >= v or mx != mx):
+                mx = v
+        narrow[a], longest[a] = mn, mx
+    sym = np.empty((L, L))
+    for a in range(L):  # numpy.maximum(G, G.T)
+        for b in range(L):
+            g, h = G[a, b], G[b, a]
+            sym[a, b] = g if (g >= h or g != g) else h
+    return sym, narrow, longest
 
 
 @njit(cache=True, error_model="numpy")

@@ -231,13 +231,9 @@ def gaps_and_extents(
         start = np.array([0, *itertools.accumulate(sizes[:-1])], dtype=np.intp)
         V = np.concatenate([lv.poly for lv in levels])
         N = np.concatenate([lv.normals for lv in levels])
-    two_pi = 2.0 * np.pi
-    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi  # numpy's arctan2, as before the kernel
-    phi = (ang + np.pi) % two_pi  # the direction -n_e of every edge
-    # The searches and separations in one compiled loop (perception.stairs_kernels).
-    GT, own = support_gaps(V, N, ang, phi, start, count)
-    narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
-    return np.maximum(GT, GT.T), narrow, longest
+    # The searches, separations and reductions in one compiled loop
+    # (perception.stairs_kernels), on numpy's arctan2 of the normals.
+    return support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
 
 
 def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

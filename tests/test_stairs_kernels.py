@@ -169,7 +169,7 @@ def _gaps_reference(V, N, start, count):
 
 
 def test_support_gaps_equal_the_numpy_search():
-    """Separations and own widths equal numpy's argsort / searchsorted version (exact) on
+    """Gaps and own extents equal numpy's argsort / searchsorted version (exact) on
     random convex outlines, including axis-aligned boxes (equal normal angles across
     outlines, ties in the sorted search)."""
     from perception.stairs_kernels import support_gaps
@@ -189,9 +189,10 @@ def test_support_gaps_equal_the_numpy_search():
     V = np.concatenate(polys)
     N = _numpy_edges(V, start, count)[2]
     G_ref, own_ref, ang, phi = _gaps_reference(V, N, start, count)
-    G, own = support_gaps(V, N, ang, phi, start, count)
-    assert G.tobytes() == G_ref.tobytes()
-    assert own.tobytes() == own_ref.tobytes()
+    G, narrow, longest = support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
+    assert G.tobytes() == np.maximum(G_ref, G_ref.T).tobytes()
+    assert narrow.tobytes() == np.minimum.reduceat(own_ref, start).tobytes()
+    assert longest.tobytes() == np.maximum.reduceat(own_ref, start).tobytes()
 
 
 def test_gaps_from_the_prepared_batch_equal_gaps_from_the_levels():
