@@ -42,11 +42,12 @@ Modules: :mod:`perception.stairs_config` (thresholds), :mod:`perception.stairs_o
 (levels, outlines, gaps and extents), :mod:`perception.stairs_levels` (stage 2 and the
 chain of stage 5), :mod:`perception.stairs_edges` (stages 3 and 4),
 :mod:`perception.stairs_treads` and :mod:`perception.stairs_winders` (per-tread records,
-walking line); their inner loops are compiled in :mod:`perception.stairs_kernels` and
-:mod:`perception.stairs_edge_kernels` (numba, bit-identical to the numpy / Python code
-they replaced: issue #5, <= 1 ms per scan); this module drives them and builds the treads
-(stage 5). The first call in a process loads the compiled kernels from numba's cache
-(about 60 ms CPU when numba is already initialized, e.g. by the scan-line segmenter).
+walking line); their inner loops are compiled in :mod:`perception.stairs_kernels`,
+:mod:`perception.stairs_level_kernels` and :mod:`perception.stairs_edge_kernels` (numba,
+bit-identical to the numpy / Python code they replaced: issue #5, <= 1 ms per scan); this
+module drives them and builds the treads (stage 5). The first call in a process loads
+the compiled kernels from numba's cache (about 60 ms CPU when numba is already
+initialized, e.g. by the scan-line segmenter).
 
 Conventions: world z up; edge lines are ``n . q = c`` in xy with unit ``n`` pointing in
 the direction of ascent. Polygons are convex, counter-clockwise seen from above, with

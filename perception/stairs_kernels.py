@@ -1,8 +1,8 @@
-"""Compiled loops of the stair reconstruction's outline batches (edges, gaps, extents, chain).
+"""Compiled loops of the stair reconstruction's outline batches (edges, gaps, extents).
 
 Helpers of :mod:`perception.stairs_outline` (Oßwald et al. 2011, Sec. VI-B, stages 2 and
-4: the convex outlines of the tread planes and how far apart they are) and of
-:mod:`perception.stairs_levels` (the chain of levels); the riser and edge passes are in
+4: the convex outlines of the tread planes and how far apart they are); the level and
+chain loops are in :mod:`perception.stairs_level_kernels`, the riser and edge passes in
 :mod:`perception.stairs_edge_kernels`. A reconstruction
 handles tens of outlines of tens of vertices: numpy's per-call overhead (3-5 us a call,
 tens of calls per batch) cost more than the arithmetic, so the batches are single numba
@@ -341,104 +341,11 @@ def projection_extents(proj):
     return narrow, longest
 
 
-@njit(cache=True, error_model="numpy")
-def chain_path(z, w, gaps, cand, min_rise, max_rise, min_gap, max_gap):
-    """Longest chain of levels with rises and gaps in range, most inlier points on ties.
-
-    The dynamic programme of :func:`perception.stairs_levels.chain_levels` before this
-    kernel, in the same order: for ``j`` ascending and ``i < j`` ascending, level ``j``
-    extends the best chain ending at ``i`` when ``min_rise <= z[j] - z[i] <= max_rise``, the
-    score ``(length + 1, weight + w[j])`` beats its own (lexicographic, strictly) and
-    ``min_gap <= gaps[cand[i], cand[j]] <= max_gap``; the chain ends at the first level of
-    the best score.
-
-    Args:
-        z: Heights of the candidate levels (n,) [m], ascending.
-        w: Their inlier counts (n,).
-        gaps: Gaps between all levels (L, L) [m]; ``cand`` (n,) indexes it.
-        min_rise, max_rise, min_gap, max_gap: Bounds [m].
-
-    Returns:
-        Positions in ``cand`` of the chain, bottom to top.
-    """
-    n = z.shape[0]
-    count = np.ones(n, dtype=np.int64)
-    weight = w.copy()
-    prev = np.full(n, -1, dtype=np.intp)
-    for j in range(n):
-        for i in range(j):
-            dz = z[j] - z[i]
-            if not (min_rise <= dz <= max_rise):
-                continue
-            c, s = count[i] + 1, weight[i] + w[j]
-            if c > count[j] or (c == count[j] and s > weight[j]):
-                g = gaps[cand[i], cand[j]]
-                if min_gap <= g <= max_gap:
-                    count[j], weight[j], prev[j] = c, s, i
-    end = 0
-    for j in range(1, n):
-        if count[j] > count[end] or (count[j] == count[end] and weight[j] > weight[end]):
-            end = j
-    m = 0
-    j = end
-    while j >= 0:
-        m += 1
-        j = prev[j]
-    out = np.empty(m, dtype=np.intp)
-    j = end
-    for t in range(m - 1, -1, -1):
-        out[t] = j
-        j = prev[j]
-    return out
-
-
-@njit(cache=True, error_model="numpy")
-def block_minima(G, perm, starts):
-    """Gaps between merged levels: the smallest gap between their planes.
-
-    ``numpy.minimum.reduceat(numpy.minimum.reduceat(G[perm][:, perm], starts, axis=0),
-    starts, axis=1)`` of :func:`perception.stairs_levels.group_levels` before this kernel,
-    in the same order (rows within a block first, then columns; NaN propagating).
-
-    Args:
-        G: Gaps between planes (P, P) [m].
-        perm: The planes level by level (P,); level ``a`` spans ``starts[a]`` to the next.
-        starts: First position of each level in ``perm`` (C,).
-
-    Returns:
-        (C, C) gaps between levels [m].
-    """
-    n, C = perm.shape[0], starts.shape[0]
-    R = np.empty((C, n))
-    for a in range(C):
-        lo, hi = starts[a], (starts[a + 1] if a + 1 < C else n)
-        for j in range(n):
-            g = G[perm[lo], perm[j]]
-            for i in range(lo + 1, hi):
-                x = G[perm[i], perm[j]]
-                if not (g <= x or g != g):
-                    g = x
-            R[a, j] = g
-    out = np.empty((C, C))
-    for a in range(C):
-        for b in range(C):
-            lo, hi = starts[b], (starts[b + 1] if b + 1 < C else n)
-            g = R[a, lo]
-            for j in range(lo + 1, hi):
-                x = R[a, j]
-                if not (g <= x or g != g):
-                    g = x
-            out[a, b] = g
-    return out
-
-
 __all__ = [
     "NOT_HULLED",
     "PREPARED",
     "REPEATED",
     "STILL_DENTED",
-    "block_minima",
-    "chain_path",
     "monotone_chain",
     "prepare_batch",
     "projection_extents",

@@ -18,7 +18,7 @@ import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
-from perception.stairs_kernels import block_minima, chain_path
+from perception.stairs_level_kernels import block_minima, chain_path
 from perception.stairs_outline import Level, extents_each, gaps_and_extents, prepare_outlines
 
 

@@ -1,5 +1,5 @@
 """The stair reconstruction's compiled batches equal the numpy / plain-Python code they
-replace, bit for bit (perception.stairs_kernels, perception.stairs_edge_kernels)."""
+replace, bit for bit (perception.stairs_kernels, stairs_level_kernels, stairs_edge_kernels)."""
 
 from __future__ import annotations
 
@@ -380,7 +380,7 @@ def _path_reference(z, w, gaps, cand, min_rise, max_rise, min_gap, max_gap):
 def test_chain_path_equals_the_python_programme():
     """The longest chain equals the plain-Python dynamic programme on random levels with
     equal weights (ties) and gaps in and out of range."""
-    from perception.stairs_kernels import chain_path
+    from perception.stairs_level_kernels import chain_path
 
     rng = np.random.default_rng(10)
     lengths = []
@@ -415,7 +415,7 @@ def test_line_offsets_equal_the_python_sums():
 
 def test_block_minima_equal_numpy_reduceat():
     """Gaps between merged levels equal numpy's two minimum.reduceat passes (exact)."""
-    from perception.stairs_kernels import block_minima
+    from perception.stairs_level_kernels import block_minima
 
     rng = np.random.default_rng(12)
     for _ in range(100):
