@@ -307,7 +307,8 @@ def test_planes_are_those_make_plane_builds(clean_scan):
     cloud = nodding_lidar_scan(
         straight_stairs(STEPS, RISE, GOING, WIDTH), noise_sigma=0.01, rng=rng
     )
-    seg = segment(cloud)
+    # Total least squares over the inliers (line_mean_fits=False), as make_plane fits.
+    seg = segment(cloud, ScanlineConfig(line_mean_fits=False))
     assert len(seg.planes) >= 9
     for p in seg.planes:
         q = make_plane(cloud.points, p.inliers)
@@ -362,7 +363,7 @@ def test_merge_with_many_labels():
     label = np.array([0, 3000, 0, 3000])
     src, dst = np.array([0, 1]), np.array([1, 2])
     st, en = np.array([0, 5, 10, 15]), np.array([5, 10, 15, 20])
-    big, num = scanline_refine.merge(m, label, 3001, src, dst, st, en, 1.5, 1e-4)
+    big, num = scanline_refine.merge(m, label, 3001, src, dst, st, en, 1.5, 1e-4, -2.0)
     np.testing.assert_array_equal(big, [0, 0, 0, 0])
     assert num == 1
 
@@ -439,7 +440,7 @@ def test_merge_chains_over_rounds():
     label = np.array([0, 0, 1, 1, 2, 2, 3, 3])
     src, dst = np.arange(7), np.arange(1, 8)  # rows 0 - 1 - ... - 7
     st = np.arange(8) * 25
-    new, num = scanline_refine.merge(m, label, 4, src, dst, st, st + 20, 1.5, 1e-4)
+    new, num = scanline_refine.merge(m, label, 4, src, dst, st, st + 20, 1.5, 1e-4, -2.0)
     np.testing.assert_array_equal(new, np.zeros(8, np.int64))
     assert num == 1
 
@@ -548,7 +549,7 @@ def test_border_passes_match_a_reference_over_all_points():
     normals, offsets, _, floored = region_planes(region_moments(m, label, num), cfg.sigma_floor)
     thr = cfg.trim_factor * floored
     args = (x, y, z, idx, col, cols, st, en, m, label, num, cfg.trim_factor, cfg.sigma_floor)
-    trimmed = refine_points(*args, cfg.gap_distance, 0)
+    trimmed = refine_points(*args, cfg.gap_distance, 0, m)
     dist = np.full(len(x), np.inf)
     for p in np.flatnonzero(trimmed >= 0):
         k = trimmed[p]
@@ -560,7 +561,7 @@ def test_border_passes_match_a_reference_over_all_points():
         is_end[st[i]] = is_end[en[i] - 1] = True
     grown_any = False
     for passes in (1, 2, 3):
-        mine = refine_points(*args, cfg.gap_distance, passes)
+        mine = refine_points(*args, cfg.gap_distance, passes, m)
         ref = _border_reference(
             x, y, z, idx, col, cols, trimmed, dist, is_end, normals, offsets, thr,
             cfg.gap_distance, passes,

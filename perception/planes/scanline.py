@@ -54,17 +54,20 @@ compiled kernels from numba's cache (about 1 s), or compiles them when there is 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, fields
+from typing import Literal
 
 import numpy as np
 
 from models.errors import ConfigError, PointCloudError
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
+from perception.planes.scanline_denoise import line_moments, region_normals
 from perception.planes.scanline_lines import extract_lines, valid_points
 from perception.planes.scanline_planes import build_planes
-from perception.planes.scanline_refine import merge, reassign, refine_points
+from perception.planes.scanline_refine import core_moments, merge, reassign, refine_points
 from perception.planes.scanline_regions import grow, neighbours, seeds
 
 
@@ -102,12 +105,40 @@ class ScanlineConfig:
     merge_factor: float = 1.5
     """Merge neighbouring planes when the joint sigma <= this times the larger of their
     sigmas (floored) (ours)."""
+    merge_angle_deg: float = 11.0
+    """Planes whose normals are more than this apart [deg] never merge, whatever their joint
+    sigma (ours; the merge angle of two-point sampling, Oßwald et al. 2011 Sec. V-B: 11 deg;
+    with the lidar's 8 mm sigma floor, small faces of neighbouring boxes at 50-65 deg passed
+    the sigma test); 180 = no angle test."""
     trim_factor: float = 3.0
     """Trim points farther than this many plane sigmas (floored) from their plane; border
     points within it join the plane (ours)."""
     border_passes: int = 1
     """Passes of border growth: each lets planes take one more ring of image neighbours
     that lie within the trim distance (ours)."""
+    core_band: float = 0.02
+    """Reassignment fits each region's plane to its core: without its border lines, those
+    within this RMS distance [m] of a neighbouring region's plane at more than
+    ``core_angle_deg`` to its own (ours; two-point's ``border_band``, 2 cm: a scan line
+    along a tread's front edge fits the riser plane too and tilts it); 0 = all lines."""
+    core_angle_deg: float = 11.0
+    """Planes more than this apart [deg] count as at an angle for the core fits (ours; the
+    merge angle of two-point sampling, Oßwald et al. 2011 Sec. V-B: 11 deg)."""
+    core_min_lines: int = 2
+    """A region whose core keeps fewer lines is fitted to all its lines (ours)."""
+    reassign_by: Literal["offset", "rms"] = "offset"
+    """Among the passing planes a line moves to the one nearest by its mean signed distance
+    (``"offset"``, ours) or by its RMS distance (``"rms"``). The lidar's range noise lies
+    along the beam, which meets a riser nearly head-on and a tread at a glancing angle: by
+    RMS, a riser line just below a nosing fits the tread better than its own riser; its
+    mean position is not biased so."""
+    line_mean_fits: bool = True
+    """Refinement and the reported planes fit planes through the lines' means and along
+    their directions, leaving out the scatter across each line, which is range noise (ours,
+    :mod:`~perception.planes.scanline_denoise`); False: total least squares over all
+    points."""
+    reassign_passes: int = 2
+    """Rounds of reassignment, each with the planes (cores) of the previous round (ours)."""
     min_plane_points: int = 30
     """Discard planes with fewer points (ours)."""
     min_plane_lines: int = 4
@@ -132,8 +163,14 @@ class ScanlineConfig:
             value = getattr(self, f.name)
             if f.name in positive and not value > 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a number > 0")
-            if f.name == "min_line_length" and not value >= 0:
+            if f.name in ("min_line_length", "core_band") and not value >= 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a length >= 0 m")
+        if self.reassign_by not in ("offset", "rms"):
+            raise ConfigError("scanline.reassign_by", self.reassign_by, "'offset' or 'rms'")
+        if not 0 < self.merge_angle_deg <= 180:
+            raise ConfigError("scanline.merge_angle_deg", self.merge_angle_deg, "in (0, 180] deg")
+        if not 0 < self.core_angle_deg < 90:
+            raise ConfigError("scanline.core_angle_deg", self.core_angle_deg, "in (0, 90) deg")
         for name, low in (
             ("run_length", 1),
             ("min_line_points", 3),
@@ -142,6 +179,8 @@ class ScanlineConfig:
             ("max_grow_iterations", 1),
             ("border_passes", 0),
             ("max_split_rounds", 1),
+            ("core_min_lines", 2),
+            ("reassign_passes", 1),
         ):
             value = getattr(self, name)
             if not isinstance(value, int) or value < low:
@@ -218,8 +257,20 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.min_plane_lines,
         cfg.max_grow_iterations,
     )
-    label, num = merge(m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor)
-    label, num = reassign(m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor)
+    cos_merge = math.cos(math.radians(cfg.merge_angle_deg))
+    label, num = merge(
+        m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor, cos_merge
+    )
+    cos_apart = math.cos(math.radians(cfg.core_angle_deg))
+    by_offset = cfg.reassign_by == "offset"
+    mf = line_moments(m) if cfg.line_mean_fits else m  # moments of the plane fits
+    for _ in range(cfg.reassign_passes):
+        R = core_moments(
+            m, mf, label, num, src, dst, st, en, cfg.core_band, cos_apart, cfg.core_min_lines
+        )
+        label, num = reassign(
+            m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor, R, by_offset
+        )
     t2 = time.perf_counter()
     lab = refine_points(
         x,
@@ -237,9 +288,13 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.sigma_floor,
         cfg.gap_distance,
         cfg.border_passes,
+        mf,
     )
     t3 = time.perf_counter()
-    planes, labels = build_planes(pts, idx, lab, num, cloud.origins, cfg.min_plane_points)
+    fitted = region_normals(mf, label, num) if cfg.line_mean_fits else None
+    planes, labels = build_planes(
+        pts, idx, lab, num, cloud.origins, cfg.min_plane_points, fitted=fitted
+    )
     t4 = time.perf_counter()
     extra = {
         "num_lines": len(st),

@@ -147,7 +147,7 @@ def orient(centroids, eigvecs, views, towards_views):
     return normals, offsets
 
 
-def build_planes(points, idx, lab, num, origins, min_points):
+def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     """:class:`Plane` objects of the labelled points, as :func:`base.make_plane` builds them.
 
     Args:
@@ -159,6 +159,10 @@ def build_planes(points, idx, lab, num, origins, min_points):
             (every ``len // 64``-th inlier) orients its normal towards the sensor, else the
             normal points up.
         min_points: Labels with fewer points are dropped.
+        fitted: Optional (normals (num, 3), use (num,) bool) per label: where ``use``, the
+            plane reports that normal (turned like the inliers' fit) through its inliers'
+            centroid, its rms about that plane and its hull on it (scan-line's line-mean
+            fits, :mod:`~perception.planes.scanline_denoise`); None: the inliers' fits.
 
     Returns:
         (planes in label order, labels (N,) int32 indexing them, -1 for none).
@@ -171,9 +175,18 @@ def build_planes(points, idx, lab, num, origins, min_points):
         return [], labels
     eigvals, eigvecs = np.linalg.eigh(covs)  # LAPACK's compiled once in numpy, not in numba
     normals, offsets = orient(centroids, eigvecs, views, origins is not None)
-    polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0])
+    if fitted is not None:
+        counts = np.bincount(lab[lab >= 0], minlength=num)
+        kept = np.flatnonzero(counts >= min_points)  # label of each plane, as plane_arrays
+        use = fitted[1][kept]
+        n = fitted[0][kept][use]
+        n = n * np.where(np.einsum("ij,ij->i", n, normals[use]) < 0, -1.0, 1.0)[:, None]
+        normals[use] = n
+        offsets[use] = np.einsum("ij,ij->i", n, centroids[use])
+        rms[use] = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", n, covs[use], n), 0.0))
+    polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     planes = planes_from_arrays(
         members, bounds, normals, offsets, centroids, eigvals, rms, polygons, vb
     )

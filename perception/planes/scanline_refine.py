@@ -27,6 +27,7 @@ from perception.planes.scanline_fit import (
     distance_sums,
     min_eigenvalue,
     njit,
+    plane_of,
     plane_weights,
     region_planes,
 )
@@ -80,7 +81,7 @@ def _distinct(codes):
 
 
 @njit(cache=True, error_model="numpy")
-def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
+def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge):
     """Merge co-planar neighbouring regions, best-fitting pair first (module docstring).
 
     Rounds of merges: each round tests every pair of neighbouring regions, then merges the
@@ -119,6 +120,10 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
             for t in range(10):
                 mw[t] = R[a, t] + R[b, t]
             ratio[p] = np.sqrt(min_eigenvalue(mw)) / max(sigma[a], sigma[b])
+            if cos_merge > -1.0:  # planes at an angle never merge
+                na, nb = plane_of(R[a]), plane_of(R[b])
+                if abs(na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2]) < cos_merge:
+                    ratio[p] = np.inf
         done = np.zeros(num, np.bool_)
         into = np.arange(num)
         merged = False
@@ -152,20 +157,81 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor):
 
 
 @njit(cache=True, error_model="numpy")
-def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor):
+def core_moments(m, mf, label, num, src, dst, st, en, band, cos_apart, min_lines):
+    """Region moments (num, 10) without their border lines (module docstring, core fits).
+
+    A line of region a is a border line when it neighbours (row edge, or touching piece of
+    its scan line) a line of region b whose plane is at an angle to a's
+    (``|n_a . n_b| < cos_apart``) and its RMS distance to b's plane is ``<= band`` [m]: it
+    lies along the crease and fits both planes. A region whose core keeps fewer than
+    ``min_lines`` lines keeps all its moments. ``band <= 0``: the plain region moments.
+    The planes are fits of the moments ``mf`` (``m`` or their line-mean version); the
+    distances are those of the raw moments ``m``; the sums returned are of ``mf``.
+    """
+    R = region_moments(mf, label, num)
+    if band <= 0.0 or num == 0:
+        return R
+    normals, offsets, _, _ = region_planes(R, 0.0)
+    W = np.empty((num, 2, 10))
+    for k in range(num):
+        plane_weights(normals[k, 0], normals[k, 1], normals[k, 2], offsets[k], W[k])
+    num_seg = m.shape[0]
+    border = np.zeros(num_seg, np.bool_)
+    band2 = band * band
+    ne = len(src)
+    for e in range(2 * (ne + num_seg)):
+        f = e % (ne + num_seg)
+        if f < ne:
+            i, j = src[f], dst[f]
+        else:  # pieces of one split scan line that touch
+            i = f - ne
+            j = i + 1
+            if j >= num_seg or en[i] != st[j]:
+                continue
+        if e >= ne + num_seg:  # the same pair the other way round
+            i, j = j, i
+        a, b = label[i], label[j]
+        if a < 0 or b < 0 or a == b or border[i]:
+            continue
+        dot = normals[a, 0] * normals[b, 0] + normals[a, 1] * normals[b, 1]
+        dot += normals[a, 2] * normals[b, 2]
+        if abs(dot) >= cos_apart:
+            continue
+        q, _ = distance_sums(m, i, W[b])
+        if q <= band2 * m[i, 0]:
+            border[i] = True
+    C = np.zeros((num, 10))
+    lines = np.zeros(num, np.int64)
+    for i in range(num_seg):
+        k = label[i]
+        if k >= 0 and not border[i]:
+            lines[k] += 1
+            for t in range(10):
+                C[k, t] += mf[i, t]
+    for k in range(num):
+        if lines[k] < min_lines:
+            for t in range(10):
+                C[k, t] = R[k, t]
+    return C
+
+
+@njit(cache=True, error_model="numpy")
+def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor, R, by_offset):
     """Move each line next to (or in) a region to the passing plane that fits it best.
 
     Candidates are, in this order, (src, region of dst) and (dst, region of src) over the row
-    edges, then (line, own region); the smallest sum of squared distances wins, the first
-    candidate on ties. Lines without a passing candidate keep their label. Regions left
-    with fewer than 3 lines are dropped.
+    edges, then (line, own region); the smallest sum of squared distances wins (with
+    ``by_offset``: the smallest absolute mean signed distance), the first candidate on
+    ties. Lines without a passing candidate keep their label. Regions left with fewer than
+    3 lines are dropped. The planes are the fits of the moments ``R``
+    (num, 10): :func:`region_moments`, or :func:`core_moments`.
 
     Returns:
         (labels per segment, number of regions), compacted.
     """
     if num == 0:
         return label.copy(), num
-    normals, offsets, _, _ = region_planes(region_moments(m, label, num), 0.0)
+    normals, offsets, _, _ = region_planes(R, 0.0)
     W = np.empty((num, 2, 10))
     for k in range(num):
         plane_weights(normals[k, 0], normals[k, 1], normals[k, 2], offsets[k], W[k])
@@ -186,8 +252,9 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor):
         q, s = distance_sums(m, i, W[k])
         n = m[i, 0]
         lim = grow_factor * sigma[i]
-        if q <= lim * lim * n and abs(s) <= offset_factor * sigma[i] * n and q < best[i]:
-            best[i], new[i] = q, k
+        score = abs(s) if by_offset else q
+        if q <= lim * lim * n and abs(s) <= offset_factor * sigma[i] * n and score < best[i]:
+            best[i], new[i] = score, k
     lines = np.zeros(num, np.int64)
     for i in range(num_seg):
         if new[i] >= 0:
@@ -200,7 +267,7 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor):
 
 @njit(cache=True, error_model="numpy")
 def refine_points(
-    x, y, z, idx, col, cols, st, en, m, label, num, trim_factor, sigma_floor, gap, passes
+    x, y, z, idx, col, cols, st, en, m, label, num, trim_factor, sigma_floor, gap, passes, mf
 ):
     """Per-valid-point labels (-1: none): trim far points, then grow plane borders.
 
@@ -208,6 +275,7 @@ def refine_points(
         x, y, z: Valid points [m]; ``idx`` their row-major image index, ``col`` their column.
         cols: Image width [px].
         st, en, m, label, num: Segments, their moments and region labels.
+        mf: The moments the planes are fitted to (``m`` or their line-mean version).
         trim_factor, sigma_floor, gap, passes: ``trim_factor``, ``sigma_floor``,
             ``gap_distance`` [m] and ``border_passes`` of the config.
     """
@@ -215,7 +283,15 @@ def refine_points(
     lab = np.full(npts, -1, np.int64)
     if num == 0:
         return lab
-    normals, offsets, _, floored = region_planes(region_moments(m, label, num), sigma_floor)
+    normals, offsets, _, floored = region_planes(region_moments(mf, label, num), sigma_floor)
+    R = region_moments(m, label, num)
+    w = np.empty((2, 10))
+    for k in range(num):  # sigma: RMS distance of the region's points to its (mf) plane
+        plane_weights(normals[k, 0], normals[k, 1], normals[k, 2], offsets[k], w)
+        q = 0.0
+        for t in range(10):
+            q += w[0, t] * R[k, t]
+        floored[k] = max(np.sqrt(max(q, 0.0) / R[k, 0]), sigma_floor)
     thr = trim_factor * floored
     dist = np.full(npts, np.inf)
     is_end = np.zeros(npts, np.bool_)
