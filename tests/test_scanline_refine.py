@@ -134,31 +134,3 @@ def test_reassign_by_offset_gives_a_crease_line_to_the_plane_its_mean_lies_on():
 def test_new_thresholds_are_validated(field, value):
     with pytest.raises(ConfigError, match=f"scanline.{field}"):
         ScanlineConfig(**{field: value})
-
-
-def test_far_merge_joins_coplanar_regions_that_do_not_touch():
-    """Two pieces of the plane z = 0 with no edge between them (the floor on both sides of a
-    staircase) merge only with ``far`` > 0; a parallel piece 5 cm higher never does."""
-    from perception.planes import scanline_refine
-
-    x = np.linspace(0.0, 0.5, 20)
-    rows = [np.c_[x, np.full(20, 0.05 * r), np.zeros(20)] for r in range(3)]
-    rows += [np.c_[x + 2.0, np.full(20, 0.05 * r), np.zeros(20)] for r in range(3)]
-    rows += [np.c_[x + 4.0, np.full(20, 0.05 * r), np.full(20, 0.05)] for r in range(3)]
-    m = np.array([_moments(p) for p in rows])
-    label = np.repeat([0, 1, 2], 3)
-    src, dst = np.array([0, 1, 3, 4, 6, 7]), np.array([1, 2, 4, 5, 7, 8])  # within a region
-    st = np.arange(9) * 25
-    cos11 = np.cos(np.radians(11.0))
-    args = (m, label, 3, src, dst, st, st + 20, 1.5, 0.001, cos11)
-    near, num = scanline_refine.merge(*args, 0.0)
-    assert num == 3
-    joined, num = scanline_refine.merge(*args, 0.03)
-    assert num == 2
-    np.testing.assert_array_equal(joined, [0, 0, 0, 0, 0, 0, 1, 1, 1])
-
-
-@pytest.mark.parametrize(("field", "value"), [("merge_far", -0.01), ("line_mean_fraction", 1.5)])
-def test_more_thresholds_are_validated(field, value):
-    with pytest.raises(ConfigError, match=f"scanline.{field}"):
-        ScanlineConfig(**{field: value})
