@@ -110,12 +110,6 @@ class ScanlineConfig:
     sigma (ours; the merge angle of two-point sampling, Oßwald et al. 2011 Sec. V-B: 11 deg;
     with the lidar's 8 mm sigma floor, small faces of neighbouring boxes at 50-65 deg passed
     the sigma test); 180 = no angle test."""
-    merge_far: float = 0.03
-    """Regions that do not touch merge too when their normals are within
-    ``merge_angle_deg`` and each centroid is within this of the other's plane [m], and
-    they pass the joint sigma test (ours, with two-point sampling's merge rule, Oßwald et
-    al. 2011 Sec. V-B: 3 cm, 11 deg): the floor on both sides of a staircase, pieces of a
-    tread split by unlabelled lines; 0 = only touching regions merge."""
     trim_factor: float = 3.0
     """Trim points farther than this many plane sigmas (floored) from their plane; border
     points within it join the plane (ours)."""
@@ -174,7 +168,7 @@ class ScanlineConfig:
             value = getattr(self, f.name)
             if f.name in positive and not value > 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a number > 0")
-            if f.name in ("min_line_length", "core_band", "merge_far") and not value >= 0:
+            if f.name in ("min_line_length", "core_band") and not value >= 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a length >= 0 m")
         if not 0 <= self.line_mean_fraction <= 1:
             raise ConfigError("scanline.line_mean_fraction", self.line_mean_fraction, "in [0, 1]")
@@ -272,7 +266,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     )
     cos_merge = math.cos(math.radians(cfg.merge_angle_deg))
     label, num = merge(
-        m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor, cos_merge, cfg.merge_far
+        m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor, cos_merge
     )
     cos_apart = math.cos(math.radians(cfg.core_angle_deg))
     by_offset = cfg.reassign_by == "offset"

@@ -81,13 +81,8 @@ def _distinct(codes):
 
 
 @njit(cache=True, error_model="numpy")
-def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge, far=0.0):
+def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge):
     """Merge co-planar neighbouring regions, best-fitting pair first (module docstring).
-
-    With ``far > 0`` [m] regions that do not touch are candidates too when their normals
-    are within the merge angle (``cos_merge``) and each centroid lies within ``far`` of
-    the other's plane (two-point's merge rule; the joint sigma test still applies): the
-    parts of the floor on both sides of a staircase, pieces of one tread.
 
     Rounds of merges: each round tests every pair of neighbouring regions, then merges the
     passing pairs in order of their joint sigma ratio, each region at most once. The pairs
@@ -102,30 +97,7 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge,
     R = region_moments(m, label, num)
     sigma = region_planes(R, sigma_floor)[3]
     nc = 0
-    nfar = 0
-    if far > 0.0:
-        P = region_planes(R, 0.0)
-        nrm, off = P[0], P[1]
-        cen = np.empty((num, 3))
-        for k in range(num):
-            for t in range(3):
-                cen[k, t] = R[k, 1 + t] / R[k, 0]
-        far_codes = np.empty(num * (num - 1) // 2, np.int64)
-        for a in range(num):
-            for b in range(a + 1, num):
-                dot = nrm[a, 0] * nrm[b, 0] + nrm[a, 1] * nrm[b, 1] + nrm[a, 2] * nrm[b, 2]
-                if abs(dot) < cos_merge:
-                    continue
-                da = cen[b, 0] * nrm[a, 0] + cen[b, 1] * nrm[a, 1] + cen[b, 2] * nrm[a, 2]
-                db = cen[a, 0] * nrm[b, 0] + cen[a, 1] * nrm[b, 1] + cen[a, 2] * nrm[b, 2]
-                if abs(da - off[a]) <= far and abs(db - off[b]) <= far:
-                    far_codes[nfar] = a * num + b
-                    nfar += 1
-    codes = np.empty(len(src) + len(st) + nfar, np.int64)
-    if far > 0.0:
-        for q in range(nfar):
-            codes[nc] = far_codes[q]
-            nc += 1
+    codes = np.empty(len(src) + len(st), np.int64)
     for e in range(len(src) + len(st) - 1):
         if e < len(src):
             i, j = src[e], dst[e]
