@@ -64,7 +64,7 @@ import numpy as np
 from models.errors import ConfigError, PointCloudError
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
-from perception.planes.scanline_denoise import fit_moments, line_moments, region_normals
+from perception.planes.scanline_denoise import line_moments, region_normals
 from perception.planes.scanline_lines import extract_lines, valid_points
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import core_moments, merge, reassign, refine_points
@@ -137,11 +137,6 @@ class ScanlineConfig:
     their directions, leaving out the scatter across each line, which is range noise (ours,
     :mod:`~perception.planes.scanline_denoise`); False: total least squares over all
     points."""
-    line_mean_fraction: float = 0.5
-    """A region takes the line-mean fits only when at least this fraction of the scatter
-    across its lines lies along its normal (ours: range noise meeting the plane head-on, a
-    riser; treads seen at a glancing angle have it in the plane and keep the fit of all
-    points, :func:`~perception.planes.scanline_denoise.fit_moments`)."""
     reassign_passes: int = 2
     """Rounds of reassignment, each with the planes (cores) of the previous round (ours)."""
     min_plane_points: int = 30
@@ -170,8 +165,6 @@ class ScanlineConfig:
                 raise ConfigError(f"scanline.{f.name}", value, "a number > 0")
             if f.name in ("min_line_length", "core_band") and not value >= 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a length >= 0 m")
-        if not 0 <= self.line_mean_fraction <= 1:
-            raise ConfigError("scanline.line_mean_fraction", self.line_mean_fraction, "in [0, 1]")
         if self.reassign_by not in ("offset", "rms"):
             raise ConfigError("scanline.reassign_by", self.reassign_by, "'offset' or 'rms'")
         if not 0 < self.merge_angle_deg <= 180:
@@ -270,16 +263,14 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     )
     cos_apart = math.cos(math.radians(cfg.core_angle_deg))
     by_offset = cfg.reassign_by == "offset"
-    md = line_moments(m) if cfg.line_mean_fits else m
+    mf = line_moments(m) if cfg.line_mean_fits else m  # moments of the plane fits
     for _ in range(cfg.reassign_passes):
-        mf, _ = fit_moments(m, md, label, num, cfg.line_mean_fraction)  # moments of the fits
         R = core_moments(
             m, mf, label, num, src, dst, st, en, cfg.core_band, cos_apart, cfg.core_min_lines
         )
         label, num = reassign(
             m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor, R, by_offset
         )
-    mf, use = fit_moments(m, md, label, num, cfg.line_mean_fraction)
     t2 = time.perf_counter()
     lab = refine_points(
         x,
@@ -300,10 +291,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         mf,
     )
     t3 = time.perf_counter()
-    fitted = None
-    if cfg.line_mean_fits:
-        normals, ok = region_normals(mf, label, num)
-        fitted = (normals, ok & use)
+    fitted = region_normals(mf, label, num) if cfg.line_mean_fits else None
     planes, labels = build_planes(
         pts, idx, lab, num, cloud.origins, cfg.min_plane_points, fitted=fitted
     )

@@ -64,48 +64,6 @@ def line_moments(m):
 
 
 @njit(cache=True, error_model="numpy")
-def fit_moments(m, md, label, num, min_fraction):
-    """Per-line moments for the plane fits: the line-mean ones (``md``) for the lines of
-    regions whose scatter across their lines lies mostly along the plane's normal, the raw
-    ones (``m``) elsewhere; and that choice per region (num,) bool.
-
-    The scatter across the lines is ``S = C(m) - C(md)`` (region covariances); the region
-    takes line-mean fits when ``n . S n >= min_fraction * trace(S)`` for the normal ``n`` of
-    its line-mean plane: range noise meeting the plane nearly head-on (a riser), which
-    tilts the fit of all points. Where the scatter lies in the plane (a tread seen at a
-    glancing angle) it does not bias the fit of all points and helps to determine it, so
-    those regions keep it (as do regions of fewer than 3 points or one line direction).
-    """
-    R = np.zeros((num, 10))
-    Rd = np.zeros((num, 10))
-    for i in range(m.shape[0]):
-        k = label[i]
-        if k >= 0:
-            for t in range(10):
-                R[k, t] += m[i, t]
-                Rd[k, t] += md[i, t]
-    use = np.zeros(num, np.bool_)
-    for k in range(num):
-        if R[k, 0] < 3:
-            continue
-        a, b, c, d, e, f, _, _, _ = covariance(R[k])
-        ad, bd, cd, dd, ed, fd, _, _, _ = covariance(Rd[k])
-        nx, ny, nz, _, _ = plane_of(Rd[k])
-        sa, sb, sc, sd, se, sf = a - ad, b - bd, c - cd, d - dd, e - ed, f - fd
-        trace = sa + sd + sf
-        along = nx * (sa * nx + sb * ny + sc * nz) + ny * (sb * nx + sd * ny + se * nz)
-        along += nz * (sc * nx + se * ny + sf * nz)
-        use[k] = trace > 0.0 and along >= min_fraction * trace
-    out = m.copy()
-    for i in range(m.shape[0]):
-        k = label[i]
-        if k >= 0 and use[k]:
-            for t in range(10):
-                out[i, t] = md[i, t]
-    return out, use
-
-
-@njit(cache=True, error_model="numpy")
 def region_normals(md, label, num):
     """Unit normals (num, 3) of the regions' line-mean planes (sign arbitrary), and whether
     each is determined (a region of one line direction has no unique plane: False)."""
@@ -131,4 +89,4 @@ def region_normals(md, label, num):
     return normals, ok
 
 
-__all__ = ["fit_moments", "line_moments", "region_normals"]
+__all__ = ["line_moments", "region_normals"]
