@@ -168,7 +168,16 @@ def fuse(
             conf, base = t.confidence * cfg.inconsistent_factor, t
         fused.append(dataclasses.replace(base, confidence=float(conf)))
     sighted = [True] * len(fused)  # every entry so far has a sighting in ``new``
-    unseen = [o for o, u in zip(old, used, strict=True) if not u]
+    # An earlier "landing" this scan did not see again, with a step seen above it: the top
+    # of a partial view, a tread (as for a landing seen again, above).
+    unseen = [
+        dataclasses.replace(o, is_landing=False)
+        if o.is_landing
+        and any(s.height > o.height + _level_tolerance(o, cfg) for s in new.surfaces)
+        else o
+        for o, u in zip(old, used, strict=True)
+        if not u
+    ]
     fused.extend(unseen)
     sighted.extend([False] * len(unseen))
     scans = int(previous.extra.get("scans", 1)) + 1
