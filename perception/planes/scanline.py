@@ -27,10 +27,14 @@ approaches for humanoids", Sec. IV:
    edge).
 4. Refinement (ours, thresholds in :class:`ScanlineConfig`): co-planar neighbouring planes
    (neighbours by a row edge, or pieces of one split scan line) are merged (joint sigma
-   <= 1.5 * the larger of the grown regions' sigmas); each line moves to the passing
-   neighbouring plane that fits it best; points farther than 3 plane sigmas are trimmed;
+   <= 1.5 * the larger of the grown regions' sigmas, normals within 11 deg); in two
+   passes each line moves to the passing neighbouring plane nearest by its mean signed
+   distance, the planes fitted to the regions' cores (without the lines within 2 cm of a
+   neighbouring plane at more than 11 deg); points farther than 3 plane sigmas are trimmed;
    unlabelled points and segment ends join an image neighbour's plane when within that
-   distance and nearer than to their own plane.
+   distance and nearer than to their own plane. The planes of the refinement and the
+   reported ones are fitted through the lines' means along their directions, without the
+   range noise across each line (:mod:`~perception.planes.scanline_denoise`).
 
 Mostly line segments are touched, not points: each segment keeps its moment sums
 (count, sum of points, sum of outer products), so a plane fit of any union of segments is
@@ -42,7 +46,8 @@ valid points in row-major order, line segments as ``[start, end)`` point ranges,
 lists in CSR form), one module per concept: :mod:`~perception.planes.scanline_fit`
 (closed-form line / plane fits from moment sums), :mod:`~perception.planes.scanline_lines`
 (step 1), :mod:`~perception.planes.scanline_regions` (steps 2-3),
-:mod:`~perception.planes.scanline_refine` (step 4) and
+:mod:`~perception.planes.scanline_refine` (step 4), :mod:`~perception.planes.scanline_denoise`
+(line-mean fits) and
 :mod:`~perception.planes.scanline_planes` (the :class:`Plane` objects: fits and convex
 hulls as :func:`perception.planes.base.make_plane` computes them, the hulls in
 :mod:`~perception.planes.scanline_hull`) and :mod:`~perception.planes.scanline_sort` (the
