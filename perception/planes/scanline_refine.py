@@ -9,10 +9,16 @@ paper gives no thresholds for it, so all of these are ours (fields of
   touching in a row) merge, best-fitting pair first, when their joint plane sigma is
   ``<= merge_factor`` [1.5] times the larger of their sigmas (each floored at
   ``sigma_floor``, 0.1 mm); a merged region keeps the larger sigma, so merges do not
-  compound.
+  compound; planes whose normals are more than ``merge_angle_deg`` [11, two-point's merge
+  angle] apart never merge.
 - :func:`reassign`: each line next to (or in) a region moves to the passing plane (growth
   test of :mod:`perception.planes.scanline_regions`: ``grow_factor`` 2.5, ``offset_factor``
-  1) that fits it best; regions left with fewer than 3 lines are dropped.
+  1) that fits it best, by its mean signed distance (``reassign_by="offset"``) or its RMS
+  distance; regions left with fewer than 3 lines are dropped. It runs ``reassign_passes``
+  [2] times, each with the planes of :func:`core_moments`: the regions without their
+  border lines, those within ``core_band`` [2 cm, two-point's ``border_band``] of a
+  neighbouring region's plane at more than ``core_angle_deg`` [11] (regions whose core
+  keeps fewer than ``core_min_lines`` [2] lines keep all).
 - :func:`refine_points`: points farther than ``trim_factor`` [3] plane sigmas (floored)
   from their plane are trimmed; then, ``border_passes`` [1] times, unlabelled points and
   segment ends take the label of an image neighbour (same row or column, no gap larger
