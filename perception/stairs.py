@@ -40,8 +40,13 @@ partial views and clutter:
 
 Modules: :mod:`perception.stairs_config` (thresholds), :mod:`perception.stairs_outline`
 (levels, outlines, gaps and extents), :mod:`perception.stairs_levels` (stage 2 and the
-chain of stage 5), :mod:`perception.stairs_edges` (stages 3 and 4); this module drives
-them and builds the treads (stage 5).
+chain of stage 5), :mod:`perception.stairs_edges` (stages 3 and 4),
+:mod:`perception.stairs_treads` and :mod:`perception.stairs_winders` (per-tread records,
+walking line); their inner loops are compiled in :mod:`perception.stairs_kernels` and
+:mod:`perception.stairs_edge_kernels` (numba, bit-identical to the numpy / Python code
+they replaced: issue #5, <= 1 ms per scan); this module drives them and builds the treads
+(stage 5). The first call in a process loads the compiled kernels from numba's cache
+(about 60 ms CPU when numba is already initialized, e.g. by the scan-line segmenter).
 
 Conventions: world z up; edge lines are ``n . q = c`` in xy with unit ``n`` pointing in
 the direction of ascent. Polygons are convex, counter-clockwise seen from above, with
@@ -118,10 +123,11 @@ def reconstruct(
     cos_h = math.cos(math.radians(cfg.horizontal_max_tilt_deg))
     sin_v = math.sin(math.radians(cfg.vertical_max_tilt_deg))
     horizontal, vertical = [], []
+    max_rms = cfg.max_plane_rms
     for p in planes:
-        if len(p.polygon) < 3 or p.rms > cfg.max_plane_rms:
+        if len(p.polygon) < 3 or p.rms > max_rms:
             continue
-        nz = abs(float(p.normal[2]))
+        nz = abs(p.normal.item(2))
         if nz >= cos_h:
             horizontal.append(p)
         elif nz <= sin_v:
@@ -194,11 +200,13 @@ def reconstruct(
         if landing:
             depth, width, (ux, uy) = r["far"], r["front_width"], r["n_f"]
             rel = (lv.poly - m_f) @ np.array([ux, uy])
-            outline = convex_hull_xy(np.concatenate([r["f"], lv.poly[rel > cfg.edge_band]]))
+            outline = convex_hull_xy(
+                np.concatenate([r["f"], lv.poly[rel > cfg.edge_band]])
+            ).tolist()
         else:
             depth, width = r["depth"], r["width"]
             (f0, f1), (b0, b1) = r["f"], r["b"]
-            outline = np.array([f0, b0, b1, f1])  # right-front, right-back, left-back, left-front
+            outline = [f0, b0, b1, f1]  # right-front, right-back, left-back, left-front
         p_f = m_f if landing else r["p_f"]  # where the walking line crosses the front edge
         c_xy = (p_f[0] + ux * depth / 2, p_f[1] + uy * depth / 2)
         conf = cfg.confidence_no_riser + cfg.confidence_per_riser * (r["risers"] + landing)
@@ -213,7 +221,7 @@ def reconstruct(
                 rise=float(r["rise"]),
                 depth=float(depth),
                 width=float(width),
-                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline.tolist()]),
+                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline]),
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
             )

@@ -14,12 +14,20 @@ Conventions: edge lines are ``n . q = c`` in xy with unit ``n`` [m].
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
+from perception.stairs_edge_kernels import (
+    band_extent,
+    line_offsets,
+    riser_extents,
+    riser_heights,
+    straight_side,
+)
 from perception.stairs_outline import Level
 
 
@@ -55,39 +63,45 @@ class Riser:
 
 def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -> list[Riser]:
     """Vertical planes short and wide enough to be risers, whose top is at one of the
-    tread ``heights`` [m] (heights batched, the survivors' extents in plain Python)."""
+    tread ``heights`` [m] (heights and extents in two compiled batches,
+    :func:`perception.stairs_kernels.riser_heights` and ``riser_extents``)."""
     if not vertical or not heights:
         return []
     polys = [p.polygon for p in vertical]
-    counts = np.array([len(p) for p in polys])
-    starts = np.zeros(len(polys), dtype=np.intp)
-    np.cumsum(counts[:-1], out=starts[1:])
+    sizes = [len(p) for p in polys]
+    counts = np.array(sizes, dtype=np.intp)
+    starts = np.array([0, *itertools.accumulate(sizes[:-1])], dtype=np.intp)
     P = np.concatenate(polys)
-    z = P[:, 2]
-    z0, z1 = np.minimum.reduceat(z, starts), np.maximum.reduceat(z, starts)
-    tol, band = cfg.riser_top_tolerance, cfg.edge_band
-    near = np.abs(z1[:, None] - np.asarray(heights)[None, :]).min(axis=1) <= tol
-    ok = (z1 - z0 <= cfg.max_riser_height) & near
-    out = []
-    for k in np.flatnonzero(ok).tolist():
-        p, zlo, zhi = vertical[k], float(z0[k]), float(z1[k])
-        nx, ny = float(p.normal[0]), float(p.normal[1])
+    z0, z1, ok = riser_heights(
+        P,
+        starts,
+        counts,
+        np.array(heights, dtype=float),
+        cfg.max_riser_height,
+        cfg.riser_top_tolerance,
+    )
+    keep = np.flatnonzero(ok)
+    if not len(keep):
+        return []
+    z0, z1 = z0[keep], z1[keep]
+    # The line direction perpendicular to the normal in xy, by Python's math.hypot (the
+    # compiled hypot is the C library's, which may differ in the last bit).
+    px, py = [], []
+    for k in keep.tolist():
+        nx, ny = float(vertical[k].normal[0]), float(vertical[k].normal[1])
         h = math.hypot(nx, ny)
-        px, py = -ny / h, nx / h
-        t_all, t_top, t_bot = [], [], []
-        for x, y, zz in p.polygon.tolist():
-            t = px * x + py * y
-            t_all.append(t)
-            if zz >= zhi - band:
-                t_top.append(t)
-            if zz <= zlo + band:
-                t_bot.append(t)
-        t0, t1 = min(t_all), max(t_all)
+        px.append(-ny / h)
+        py.append(nx / h)
+    ext = riser_extents(
+        P, starts[keep], counts[keep], np.array(px), np.array(py), z0, z1, cfg.edge_band
+    ).tolist()
+    out = []
+    for k, zlo, zhi, (t0, t1, a0, a1, b0, b1) in zip(
+        keep.tolist(), z0.tolist(), z1.tolist(), ext, strict=True
+    ):
         if t1 - t0 < cfg.min_riser_width:
             continue
-        out.append(
-            Riser(p, (zlo, zhi), (t0, t1), (min(t_top), max(t_top)), (min(t_bot), max(t_bot)))
-        )
+        out.append(Riser(vertical[k], (zlo, zhi), (t0, t1), (a0, a1), (b0, b1)))
     return out
 
 
@@ -115,9 +129,7 @@ def attach_risers(
             if below is not None and r.zmin < below.z - cfg.riser_top_tolerance:
                 continue
             (nx, ny), c = r.n_xy, r.c_xy
-            d = [nx * x + ny * y - c for x, y in lv.poly_list()]
-            near = min(abs(v) for v in d)
-            side = sum(d) / len(d)
+            near, side = line_offsets(lv.poly, nx, ny, c)  # nearest and mean offset [m]
             if near > cfg.riser_max_distance or abs(side) < cfg.edge_band:
                 continue
             if ref is not None and (nx * ref[0] + ny * ref[1] - c) * side > 0:
@@ -149,49 +161,36 @@ def hull_line(
     Returns ``(nx, ny, c, length)``: the supporting line ``n . q = c`` with ``n`` the side's
     outward normal, and the side's length [m].
     """
-    normals, length = lv.edge_lists()  # plain Python: outlines have tens of edges
-    if len(normals) < 3:
+    if len(lv.normals) < 3:
         return None
-    ox, oy = outward
-    lo = math.cos(math.radians(window_deg))
-    cand = [i for i, (nx, ny) in enumerate(normals) if nx * ox + ny * oy >= lo]
-    if not cand:
-        return None
+    window = math.cos(math.radians(window_deg))
     merge = math.cos(math.radians(cfg.edge_merge_deg))
-    nc = [normals[i] for i in cand]
-    similar = [[a[0] * b[0] + a[1] * b[1] >= merge for b in nc] for a in nc]
-    scores = [sum(length[j] for j, s in zip(cand, row, strict=True) if s) for row in similar]
-    best = scores.index(max(scores))
-    members = [j for j, s in zip(cand, similar[best], strict=True) if s]
-    nx = sum(length[j] * normals[j][0] for j in members)
-    ny = sum(length[j] * normals[j][1] for j in members)
-    h = math.hypot(nx, ny)
+    found, nx, ny, total = straight_side(
+        lv.normals, lv.lengths, outward[0], outward[1], window, merge
+    )
+    if not found:
+        return None
+    h = math.hypot(nx, ny)  # Python's hypot (the compiled one is the C library's)
     nx, ny = nx / h, ny / h
     c = max(nx * x + ny * y for x, y in lv.poly_list())
-    return nx, ny, c, sum(length[j] for j in members)
+    return nx, ny, c, total
 
 
 def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bool):
     """Stage 4: the edge line bounded by the outline vertices near it and the riser's ends.
 
     Returns ((x0, y0), (x1, y1), far): endpoints ordered along ``d = perp(n)`` and the
-    outline's largest distance beyond the line along ``n`` [m]. Plain Python: outlines
-    have tens of vertices, where numpy's per-call overhead dominates.
+    outline's largest distance beyond the line along ``n`` [m]. The vertices' pass is
+    compiled (:func:`perception.stairs_kernels.band_extent`).
     """
     nx, ny, c = line
-    t, far = [], -math.inf
-    pts = lv.poly_list()
-    for x, y in pts:
-        s = nx * x + ny * y - c
-        if -band <= s <= band:
-            t.append(nx * y - ny * x)
-        if s > far:
-            far = s
+    found, t0, t1, a0, a1, far = band_extent(lv.poly, nx, ny, c, band)
     if riser is not None:
-        t.extend(riser.ends_along((-ny, nx), top=front))
-    if not t:
-        t = [nx * y - ny * x for x, y in pts]
-    t0, t1 = min(t), max(t)
+        e0, e1 = riser.ends_along((-ny, nx), top=front)
+        # min / max over [band vertices..., e0, e1], the first of equal values kept
+        t0, t1 = (min(t0, e0, e1), max(t1, e0, e1)) if found else (min(e0, e1), max(e0, e1))
+    elif not found:
+        t0, t1 = a0, a1
     p0 = (nx * c - ny * t0, ny * c + nx * t0)
     p1 = (nx * c - ny * t1, ny * c + nx * t1)
     return p0, p1, far

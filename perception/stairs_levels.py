@@ -11,12 +11,14 @@ the median). All thresholds are ours (the paper gives none).
 
 from __future__ import annotations
 
+import itertools
 import statistics
 
 import numpy as np
 
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
+from perception.stairs_kernels import block_minima, chain_path
 from perception.stairs_outline import Level, extents_each, gaps_and_extents, prepare_outlines
 
 
@@ -47,8 +49,8 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
     multi = [i for g in groups if len(g) > 1 for i in g]
     batched = sum(len(lv.poly) for lv in singles) <= batch_limit
     if batched:
-        prepare_outlines(singles)
-        G, narrow, longest = gaps_and_extents(singles)
+        batch = prepare_outlines(singles)  # its concatenated outlines serve the gaps
+        G, narrow, longest = gaps_and_extents(singles, batch)
     elif multi:
         # One batch for the members of every multi-plane group (gaps looked up per group).
         members = [singles[i] for i in multi]
@@ -61,9 +63,16 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
         if len(g) == 1:
             clusters.append(g)
             continue
+        # A height group is a run of consecutive planes: its gaps are one block of G, read
+        # as lists (pairs in row-major order, as numpy's argwhere gave them).
+        lo, hi = g[0], g[-1] + 1
+        block = G[lo:hi, lo:hi].tolist()
         parent = {i: i for i in g}
-        for a, b in np.argwhere(np.triu(G[np.ix_(g, g)] <= cfg.merge_gap, 1)).tolist():
-            parent[_find(parent, g[b])] = _find(parent, g[a])
+        for a in range(len(g)):
+            row = block[a]
+            for b in range(a + 1, len(g)):
+                if row[b] <= cfg.merge_gap:
+                    parent[_find(parent, g[b])] = _find(parent, g[a])
         found: dict[int, list[int]] = {}
         for i in g:
             found.setdefault(_find(parent, i), []).append(i)
@@ -75,12 +84,14 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
         return levels, None, None, None
     if len(clusters) == len(singles):
         perm = [c[0] for c in clusters]
-        return levels, G[np.ix_(perm, perm)], narrow[perm], longest[perm]
+        return levels, G[perm][:, perm], narrow[perm], longest[perm]
     perm = [i for c in clusters for i in c]
-    starts = np.cumsum([0] + [len(c) for c in clusters[:-1]])
-    Gp = G[np.ix_(perm, perm)]
-    gaps = np.minimum.reduceat(np.minimum.reduceat(Gp, starts, axis=0), starts, axis=1)
-    narrow, longest = narrow[starts].copy(), longest[starts].copy()
+    starts = [0, *itertools.accumulate(len(c) for c in clusters[:-1])]
+    gaps = block_minima(G, np.array(perm, dtype=np.intp), np.array(starts, dtype=np.intp))
+    # NB: indexed by position in ``perm``, not by plane (so since 522f926); a single-plane
+    # level whose position differs from its plane's index (1 of 46 merging scans
+    # recorded) takes another plane's extents. Kept as it is: output unchanged here.
+    narrow, longest = narrow[starts], longest[starts]
     merged = [k for k, c in enumerate(clusters) if len(c) > 1]
     prepare_outlines([levels[k] for k in merged])
     narrow[merged], longest[merged] = extents_each([levels[k] for k in merged])
@@ -162,27 +173,18 @@ def chain_levels(levels: list[Level], cand: list[int], gaps: np.ndarray, cfg: St
     n = len(cand)
     if n == 0:
         return []
-    gaps_l = gaps[np.ix_(cand, cand)].tolist()
-    z = [levels[i].z for i in cand]
-    w = [levels[i].weight for i in cand]
-    best = [(1, w[j]) for j in range(n)]
-    prev = [-1] * n
-    for j in range(n):
-        for i in range(j):
-            dz = z[j] - z[i]
-            score = (best[i][0] + 1, best[i][1] + w[j])
-            if (
-                cfg.min_rise <= dz <= cfg.max_rise
-                and score > best[j]
-                and -cfg.max_tread_overlap <= gaps_l[i][j] <= cfg.max_tread_gap
-            ):
-                best[j], prev[j] = score, i
-    j = max(range(n), key=lambda k: best[k])
-    chain = []
-    while j >= 0:
-        chain.append(cand[j])
-        j = prev[j]
-    chain.reverse()
+    # The longest path over the candidates, compiled (perception.stairs_kernels).
+    path = chain_path(
+        np.array([levels[i].z for i in cand]),
+        np.array([levels[i].weight for i in cand], dtype=np.int64),
+        gaps,
+        np.array(cand, dtype=np.intp),
+        cfg.min_rise,
+        cfg.max_rise,
+        -cfg.max_tread_overlap,
+        cfg.max_tread_gap,
+    )
+    chain = [cand[j] for j in path.tolist()]
     if len(chain) < 3:
         return chain
     zs = [levels[i].z for i in chain]

@@ -11,9 +11,25 @@ Conventions: world z up; outlines are convex, counter-clockwise seen from above,
 
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 
 from perception.planes.base import Plane
+from perception.stairs_kernels import (
+    NOT_HULLED,
+    REPEATED,
+    STILL_DENTED,
+    monotone_chain,
+    prepare_batch,
+    projection_extents,
+    support_gaps,
+)
+
+_KERNEL_HULL_MAX = 64
+"""Dented outlines with at most this many vertices are hulled in the compiled batch (by
+the monotone chain, as :func:`convex_hull_xy` does them); larger ones by Qhull."""
 
 # ---------------------------------------------------------------- 2D polygon helpers
 
@@ -23,29 +39,14 @@ def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
     pts = np.asarray(pts, float)
     if len(pts) < 3:
         return pts
-    if len(pts) > 64:
+    if len(pts) > _KERNEL_HULL_MAX:
         from scipy.spatial import ConvexHull, QhullError
 
         try:
             return pts[ConvexHull(pts).vertices]  # counter-clockwise in 2-D
         except (QhullError, ValueError):
             pass
-    srt = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()
-    return np.array(_chain(srt)[:-1] + _chain(srt[::-1])[:-1])
-
-
-def _chain(srt: list) -> list:
-    """One half of Andrew's monotone chain over points sorted along x (cross inlined)."""
-    out: list = []
-    for p in srt:
-        px, py = p
-        while len(out) >= 2:
-            (ox, oy), (ax, ay) = out[-2], out[-1]
-            if (ax - ox) * (py - oy) - (ay - oy) * (px - ox) > 1e-15:
-                break
-            out.pop()
-        out.append(p)
-    return out
+    return pts[monotone_chain(pts)]
 
 
 # ---------------------------------------------------------------- intermediate records
@@ -54,7 +55,7 @@ def _chain(srt: list) -> list:
 class Level:
     """One candidate tread: same-height, touching horizontal planes merged.
 
-    The edge arrays (``edges``, ``lengths``, ``normals``) are filled, for all levels at
+    The edge arrays (``lengths``, ``normals``) are filled, for all levels at
     once, by :func:`prepare_outlines`. The outline of merged planes (their convex hull)
     is computed on first use: the floor and levels below it never need one.
     """
@@ -67,11 +68,9 @@ class Level:
         "normal",
         "offset",
         "weight",
-        "edges",
         "lengths",
         "normals",
         "_list",
-        "_edge_lists",
     )
 
     def __init__(self, planes: list[Plane]):
@@ -84,7 +83,7 @@ class Level:
         else:
             w = np.array([max(len(p.inliers), 1) for p in planes], float)
             n = w @ np.array([p.normal for p in planes])
-            normal = (n / np.linalg.norm(n)).tolist()
+            normal = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
             point = (w @ np.array([p.centroid for p in planes]) / w.sum()).tolist()
             self._poly, self._planes = None, planes
             weight = int(w.sum())
@@ -95,8 +94,8 @@ class Level:
         self.weight = weight
         self.z = point[2]
         self.cxy = (point[0], point[1])
-        self.normals = self.edges = self.lengths = None
-        self._list = self._edge_lists = None
+        self.normals = self.lengths = None
+        self._list = None
 
     @property
     def poly(self) -> np.ndarray:
@@ -109,20 +108,14 @@ class Level:
 
     @poly.setter
     def poly(self, value: np.ndarray) -> None:
-        self._poly, self._list, self._edge_lists = value, None, None
-        self.normals = self.edges = self.lengths = None
+        self._poly, self._list = value, None
+        self.normals = self.lengths = None
 
     def poly_list(self) -> list:
         """The outline as a list of [x, y] (cached)."""
         if self._list is None:
             self._list = self.poly.tolist()
         return self._list
-
-    def edge_lists(self) -> tuple[list, list]:
-        """The prepared outline's edge normals (as [nx, ny]) and lengths as lists (cached)."""
-        if self._edge_lists is None:
-            self._edge_lists = (self.normals.tolist(), self.lengths.tolist())
-        return self._edge_lists
 
     def z_at(self, q):
         """Height of the level's plane above xy points (..., 2) [m]."""
@@ -136,54 +129,60 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def prepare_outlines(levels: list[Level], *, convex: bool = False) -> None:
+def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:
     """Orient every outline counter-clockwise, drop repeated vertices, replace dented
-    outlines by their convex hulls, and store each level's edges, their lengths and unit
+    outlines by their convex hulls, and store each level's edge lengths and unit
     outward normals (batched over all levels; levels already prepared are skipped;
-    ``convex``: the hulls were just taken, do not take them again)."""
+    ``convex``: the hulls were just taken, do not take them again).
+
+    Returns:
+        When every level was prepared by one compiled batch, ``(V, N, start, count)``: the
+        outlines and their edge normals concatenated (what :func:`gaps_and_extents` takes
+        as ``batch``); else None.
+    """
+    everyone = len(levels)
     levels = [lv for lv in levels if lv.normals is None]
     if not levels:
-        return
+        return None
     L = len(levels)
     polys = [lv.poly for lv in levels]
-    count = np.array([len(p) for p in polys])
-    start = np.zeros(L, dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate(polys)
-    nxt = np.arange(1, len(V) + 1)
-    nxt[start + count - 1] = start
-    W = V[nxt]
-    area = np.add.reduceat(V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1], start)
-    if area.min() < 0:
-        # Clockwise outlines: reverse them in the batch (same vertices, so no new repeats).
-        order = np.arange(len(V))
-        for k in np.flatnonzero(area < 0).tolist():
-            lo, hi = start[k], start[k] + count[k]
-            order[lo:hi] = order[lo:hi][::-1]
+    counts = [len(p) for p in polys]
+    start = np.array([0, *itertools.accumulate(counts[:-1])], dtype=np.intp)
+    # Both passes in one compiled call (perception.stairs_kernels.prepare_batch):
+    # clockwise outlines are taken in reverse order (same vertices, so no new repeats);
+    # outlines with reflex vertices (an outline projected onto a tilted plane may dent by a
+    # fraction of a millimetre) become their convex hulls, as the gaps need.
+    status, ints, geom = prepare_batch(
+        np.concatenate(polys),
+        start,
+        np.array(counts, dtype=np.intp),
+        -1 if convex else _KERNEL_HULL_MAX,
+    )
+    rows = ints.tolist()  # per outline: flip, dented, fixed, start2, count2
+    O, N, length = geom[:, 0:2], geom[:, 2:4], geom[:, 4]
+    for k, row in enumerate(rows):
+        if row[0]:
             levels[k]._poly, levels[k]._list = polys[k][::-1], None
-        V = V[order]
-        W = V[nxt]
-    E = W - V
-    length = np.hypot(E[:, 0], E[:, 1])
-    if length.min() < 1e-9:  # repeated vertices (rare)
+    if status == REPEATED:  # repeated vertices (rare)
         return _prepare_each(levels)
-    # Reflex vertices (an outline projected onto a tilted plane may dent by a fraction of
-    # a millimetre): those outlines become their convex hulls, as the gaps need.
-    En = E[nxt]
-    reflex = E[:, 0] * En[:, 1] - E[:, 1] * En[:, 0] < -1e-12 * length * length[nxt]
-    if reflex.any():
-        for k in np.flatnonzero(np.logical_or.reduceat(reflex, start)).tolist():
-            hull = convex_hull_xy(levels[k].poly)
-            if len(hull) >= 3:
-                levels[k]._poly, levels[k]._list = hull, None
-        return prepare_outlines(levels, convex=True) if not convex else _prepare_each(levels)
-    N = np.empty_like(E)
-    N[:, 0], N[:, 1] = E[:, 1] / length, -E[:, 0] / length
-    bounds = np.append(start, len(V)).tolist()
-    for k, lv in enumerate(levels):
-        lo, hi = bounds[k], bounds[k + 1]
-        lv.edges, lv.lengths, lv.normals = E[lo:hi], length[lo:hi], N[lo:hi]
-        lv._edge_lists = None
+    if status == NOT_HULLED:  # hulls by scipy's Qhull (convex_hull_xy), then a second pass
+        if convex:
+            return _prepare_each(levels)
+        for k, row in enumerate(rows):
+            if row[1]:
+                hull = convex_hull_xy(levels[k].poly)
+                if len(hull) >= 3:
+                    levels[k]._poly, levels[k]._list = hull, None
+        batch = prepare_outlines(levels, convex=True)
+        return batch if L == everyone else None
+    for k, (_, _, fixed, lo, c) in enumerate(rows):
+        if fixed:
+            levels[k]._poly, levels[k]._list = O[lo : lo + c], None
+    if status == STILL_DENTED:
+        return _prepare_each(levels)
+    for lv, (_, _, _, lo, c) in zip(levels, rows, strict=True):
+        lv.lengths, lv.normals = length[lo : lo + c], N[lo : lo + c]
+    return (O, N, ints[:, 3], ints[:, 4]) if L == everyone else None
 
 
 def _prepare_each(levels: list[Level]) -> None:
@@ -199,13 +198,16 @@ def _prepare_each(levels: list[Level]) -> None:
         lv.poly = poly
         e = np.roll(poly, -1, 0) - poly
         length = np.hypot(e[:, 0], e[:, 1])
-        lv.edges, lv.lengths = e, length
+        lv.lengths = length
         lv.normals = e[:, ::-1] * np.array([1.0, -1.0]) / np.maximum(length, 1e-12)[:, None]
 
 
-def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def gaps_and_extents(
+    levels: list[Level], batch: tuple | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairwise signed xy gaps (L, L) and per-level (narrowest, longest) extents [m] of
-    :func:`prepare_outlines`-d levels, batched.
+    :func:`prepare_outlines`-d levels, batched (``batch``: what :func:`prepare_outlines`
+    returned for these levels, their outlines and normals already concatenated).
 
     Gaps by separating axes: the largest separation along the outward edge normals of
     either convex outline, a lower bound of the Euclidean distance that is exact unless the
@@ -218,38 +220,20 @@ def gaps_and_extents(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.nd
     monotonically, and the vertex after edge ``k`` is the farthest for every direction
     between normals ``k`` and ``k + 1``, so one sorted search over all levels' normal
     angles finds it (E x L look-ups instead of the E x V product of
-    :func:`gaps_and_extents_dense`; the same values).
+    :func:`gaps_and_extents_dense`; the same values), compiled in
+    :func:`perception.stairs_kernels.support_gaps`.
     """
-    L = len(levels)
-    count = np.array([len(lv.poly) for lv in levels])
-    start = np.zeros(L, dtype=np.intp)
-    np.cumsum(count[:-1], out=start[1:])
-    V = np.concatenate([lv.poly for lv in levels])
-    N = np.concatenate([lv.normals for lv in levels])
-    n = len(V)
-    sup = N[:, 0] * V[:, 0] + N[:, 1] * V[:, 1]  # vertex k lies on edge k
-    nxt = np.arange(1, n + 1)
-    nxt[start + count - 1] = start
-    two_pi = 2.0 * np.pi
-    ang = np.arctan2(N[:, 1], N[:, 0]) % two_pi
-    level = np.repeat(np.arange(L), count)
-    key = level * 8.0 + ang  # levels in blocks (8 > 2 pi), angles ascending within
-    order = np.argsort(key, kind="stable")
-    # Direction -n_e of every edge e against every level b, queried in sorted order.
-    phi = (ang + np.pi) % two_pi
-    ps = np.argsort(phi, kind="stable")
-    q = np.arange(L)[:, None] * 8.0 + phi[ps][None, :]  # (L, E), ascending row-major
-    pos = np.searchsorted(key[order], q.ravel(), side="right").reshape(L, n) - 1
-    lo = start[:, None]
-    pos = np.where(pos < lo, lo + count[:, None] - 1, pos)  # below the block's first: wrap
-    far = nxt[order][pos]  # (L, E): each level's vertex farthest against n_e
-    proj = N[ps, 0] * V[:, 0][far] + N[ps, 1] * V[:, 1][far] - sup[ps]
-    MT = np.empty((n, L))
-    MT[ps] = proj.T
-    GT = np.maximum.reduceat(MT, start, axis=0)  # GT[a, b]: separation of b from a's edges
-    own = -MT[np.arange(n), level]  # widths across own edges
-    narrow, longest = np.minimum.reduceat(own, start), np.maximum.reduceat(own, start)
-    return np.maximum(GT, GT.T), narrow, longest
+    if batch is not None:
+        V, N, start, count = batch
+    else:
+        sizes = [len(lv.poly) for lv in levels]
+        count = np.array(sizes, dtype=np.intp)
+        start = np.array([0, *itertools.accumulate(sizes[:-1])], dtype=np.intp)
+        V = np.concatenate([lv.poly for lv in levels])
+        N = np.concatenate([lv.normals for lv in levels])
+    # The searches, separations and reductions in one compiled loop
+    # (perception.stairs_kernels), on numpy's arctan2 of the normals.
+    return support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
 
 
 def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -296,9 +280,8 @@ def extents_each(levels: list[Level]) -> tuple[np.ndarray, np.ndarray]:
     """(narrowest, longest) extents of :func:`prepare_outlines`-d levels, one level at a time."""
     narrow, longest = np.empty(len(levels)), np.empty(len(levels))
     for k, lv in enumerate(levels):
-        proj = lv.poly @ lv.normals.T
-        width = proj.max(axis=0) - proj.min(axis=0)
-        narrow[k], longest[k] = width.min(), width.max()
+        # numpy's product (BLAS may fuse its multiply-adds), reductions compiled
+        narrow[k], longest[k] = projection_extents(lv.poly @ lv.normals.T)
     return narrow, longest
 
 

@@ -251,6 +251,36 @@ def test_closed_form_fits_match_lapack():
         np.testing.assert_allclose(r[9], np.sqrt(w[0] + w[1]), atol=1e-6)
 
 
+def test_hull_matches_qhull_on_noisy_edges_and_grids():
+    """The octagon + quickhull-step prefilter keeps every hull vertex: rotated rectangles
+    whose edges are noisy in the plane (most points near the hull, like tread edges) and
+    an exact grid (collinear boundary points, ties in both in-plane axes) give Qhull's
+    polygon (vertices to 1e-12 m, same cyclic counter-clockwise order)."""
+    from perception.planes.base import hull_polygon
+    from perception.planes.scanline_planes import hull
+
+    rng = np.random.default_rng(12)
+    normal = np.array([0.0, 0.0, 1.0])
+    clouds = []
+    for k in range(8):
+        n = [300, 3000][k % 2]
+        a = rng.uniform(0, np.pi)
+        uv = rng.uniform(-1, 1, size=(n, 2)) * [1.0, 0.3]
+        edge = rng.random(n) < 0.5  # half the points on the edges, 1 cm noise
+        uv[edge, 1] = np.sign(uv[edge, 1]) * 0.3 + rng.normal(scale=0.01, size=edge.sum())
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        clouds.append(np.c_[uv @ rot.T + [3.0, -2.0], rng.normal(scale=0.003, size=n)])
+    g = np.arange(12.0) * 0.05
+    clouds.append(np.c_[np.repeat(g, 12), np.tile(g, 12), np.zeros(144)])
+    for k, pts in enumerate(clouds):
+        offset = float(normal @ pts.mean(axis=0))
+        mine = hull(pts, np.arange(len(pts)), normal, offset)
+        ref = hull_polygon(pts, normal, offset)
+        assert len(mine) == len(ref), (k, len(mine), len(ref))
+        start = int(np.argmin(np.linalg.norm(ref - mine[0], axis=1)))
+        np.testing.assert_allclose(np.roll(ref, -start, axis=0), mine, atol=1e-12, err_msg=k)
+
+
 def test_hull_matches_qhull():
     from scipy.spatial import ConvexHull
 
@@ -352,6 +382,28 @@ def test_stable_argsort_matches_numpy_mergesort():
             np.sort(rng.random(n))[::-1].copy(),  # descending
         ):
             np.testing.assert_array_equal(argsort(keys), np.argsort(keys, kind="mergesort"))
+
+
+def test_radix_argsort_of_positive_keys_matches_numpy_mergesort():
+    """argsort_positive (radix sort of the bit patterns) orders positive keys as
+    ``np.argsort(kind="mergesort")``: distinct keys over 12 decades, ties, equal leading
+    bytes (skipped passes), and the merge-sort fallback for zero, negative and inf keys."""
+    from perception.planes.scanline_sort import argsort_positive
+
+    rng = np.random.default_rng(14)
+    for n in (0, 1, 2, 17, 1000, 5000):
+        wide = 10.0 ** rng.uniform(-6, 6, n)
+        for keys in (
+            wide,
+            np.round(rng.random(n), 2) + 1e-4,  # many ties
+            1.0 + rng.random(n) * 1e-9,  # only the low bytes differ
+            np.where(rng.random(n) < 0.1, 0.0, wide),  # zeros: fallback
+            np.where(rng.random(n) < 0.1, -wide, wide),  # negatives: fallback
+            np.where(rng.random(n) < 0.1, np.inf, wide),  # inf: fallback
+        ):
+            np.testing.assert_array_equal(
+                argsort_positive(keys), np.argsort(keys, kind="mergesort"), err_msg=n
+            )
 
 
 def test_merge_with_many_labels():
@@ -465,6 +517,34 @@ def test_valid_points_are_the_finite_ones_in_row_major_order():
     assert all(len(a) == 0 for a in empty)
 
 
+def test_valid_centred_is_valid_points_then_numpy_centring_bitwise():
+    """valid_centred = valid_points, then ``v -= v.mean()`` (numpy's pairwise mean), to the
+    bit (atol 0), and the image-to-point map; on a cloud with 40 % holes and on numpy's
+    pairwise block sizes (7, 8, 128, 129 and 1000 valid points)."""
+    from perception.planes.scanline_lines import valid_centred, valid_points
+
+    rng = np.random.default_rng(11)
+    cols = 13
+    for n_valid in (7, 8, 128, 129, 1000, None):
+        pts = rng.normal(size=(cols * 160, 3)) * 3.0 + 1.5
+        if n_valid is None:
+            pts[rng.random(len(pts)) < 0.4] = np.nan
+        else:
+            pts[rng.permutation(len(pts))[n_valid:]] = np.nan
+        idx, row, col, x, y, z = valid_points(pts, cols)
+        for v in (x, y, z):
+            v -= v.mean()
+        got = valid_centred(pts, cols)
+        for a, b in zip(got[:6], (idx, row, col, x, y, z), strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=f"{n_valid} valid points")
+            assert a.dtype == b.dtype
+        expected_where = np.full(len(pts), -1)
+        expected_where[idx] = np.arange(len(idx))
+        np.testing.assert_array_equal(got[6], expected_where)
+    empty = valid_centred(np.full((2 * cols, 3), np.nan), cols)
+    assert all(len(a) == 0 for a in empty[:6]) and np.all(empty[6] == -1)
+
+
 def test_plane_arrays_with_labels_in_any_order():
     from perception.planes.scanline_planes import plane_arrays
 
@@ -548,7 +628,10 @@ def test_border_passes_match_a_reference_over_all_points():
     assert num >= 3
     normals, offsets, _, floored = region_planes(region_moments(m, label, num), cfg.sigma_floor)
     thr = cfg.trim_factor * floored
-    args = (x, y, z, idx, col, cols, st, en, m, label, num, cfg.trim_factor, cfg.sigma_floor)
+    where = np.full(len(cloud.points), -1, np.int32)
+    where[idx] = np.arange(len(idx))
+    args = (x, y, z, idx, col, cols, where, st, en, m, label, num, cfg.trim_factor)
+    args += (cfg.sigma_floor,)
     trimmed = refine_points(*args, cfg.gap_distance, 0, m)
     dist = np.full(len(x), np.inf)
     for p in np.flatnonzero(trimmed >= 0):
@@ -569,3 +652,34 @@ def test_border_passes_match_a_reference_over_all_points():
         np.testing.assert_array_equal(mine, ref, err_msg=f"{passes} border passes")
         grown_any |= bool(((mine >= 0) & (trimmed < 0)).any())
     assert grown_any, "the border passes labelled no point: the test checks nothing"
+
+
+def test_planes_from_arrays_builds_the_constructors_planes():
+    """The dict-filling fast path gives the planes Plane(...) gives (every field equal,
+    atol 0), and they behave as dataclass instances (replace, distance)."""
+    import dataclasses
+
+    from perception.planes import scanline_planes
+    from perception.planes.base import Plane
+
+    assert scanline_planes._FAST_PLANES
+    rng = np.random.default_rng(13)
+    K = 3
+    bounds, vb = np.array([0, 4, 9, 12]), np.array([0, 3, 7, 10])
+    args = (
+        np.arange(12), bounds, rng.normal(size=(K, 3)), rng.normal(size=K),
+        rng.normal(size=(K, 3)), rng.random((K, 3)), rng.random(K), rng.normal(size=(10, 3)), vb,
+    )  # fmt: skip
+    planes = scanline_planes.planes_from_arrays(*args)
+    members, _, normals, offsets, centroids, eigvals, rms, polygons, _ = args
+    for k, p in enumerate(planes):
+        ref = Plane(
+            normal=normals[k], offset=float(offsets[k]), inliers=members[bounds[k] : bounds[k + 1]],
+            centroid=centroids[k], eigenvalues=eigvals[k], rms=float(rms[k]),
+            polygon=polygons[vb[k] : vb[k + 1]],
+        )  # fmt: skip
+        assert type(p) is Plane
+        for f in dataclasses.fields(Plane):
+            np.testing.assert_array_equal(getattr(p, f.name), getattr(ref, f.name), err_msg=f.name)
+        assert dataclasses.replace(p, rms=1.0).rms == 1.0
+        np.testing.assert_allclose(p.distance(centroids[k]), normals[k] @ centroids[k] - offsets[k])

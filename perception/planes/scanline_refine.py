@@ -37,7 +37,7 @@ from perception.planes.scanline_fit import (
     plane_weights,
     region_planes,
 )
-from perception.planes.scanline_sort import argsort
+from perception.planes.scanline_sort import argsort_positive
 
 
 @njit(cache=True, error_model="numpy")
@@ -79,7 +79,7 @@ def _distinct(codes):
     """The distinct values of int64 ``codes`` (< 2**53), ascending."""
     out = np.empty(len(codes), np.int64)
     k = 0
-    for t in argsort(codes.astype(np.float64)):
+    for t in argsort_positive(codes.astype(np.float64)):  # codes a * num + b > 0
         if k == 0 or codes[t] != out[k - 1]:
             out[k] = codes[t]
             k += 1
@@ -133,7 +133,7 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge)
         done = np.zeros(num, np.bool_)
         into = np.arange(num)
         merged = False
-        for p in argsort(ratio):  # stable: as np.argsort(kind='mergesort')
+        for p in argsort_positive(ratio):  # stable: as np.argsort(kind='mergesort')
             if ratio[p] > merge_factor:
                 break
             a, b = pairs[p] // num, pairs[p] % num
@@ -273,13 +273,19 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor, R, by_o
 
 @njit(cache=True, error_model="numpy")
 def refine_points(
-    x, y, z, idx, col, cols, st, en, m, label, num, trim_factor, sigma_floor, gap, passes, mf
+    x, y, z, idx, col, cols, where, st, en, m, label, num, trim_factor, sigma_floor, gap, passes, mf
 ):
     """Per-valid-point labels (-1: none): trim far points, then grow plane borders.
+
+    Each border pass reads the labels of the previous one (Jacobi style) and writes only
+    the points whose label or distance changes, from a list of changes, instead of copying
+    all the labels and distances twice per pass.
 
     Args:
         x, y, z: Valid points [m]; ``idx`` their row-major image index, ``col`` their column.
         cols: Image width [px].
+        where: The valid point at each cloud index, -1 for none (at least ``idx[-1] + 1``
+            entries; from :func:`perception.planes.scanline_lines.valid_centred`).
         st, en, m, label, num: Segments, their moments and region labels.
         mf: The moments the planes are fitted to (``m`` or their line-mean version).
         trim_factor, sigma_floor, gap, passes: ``trim_factor``, ``sigma_floor``,
@@ -311,26 +317,32 @@ def refine_points(
             if d <= thr[k]:
                 lab[p], dist[p] = k, d
         is_end[st[i]], is_end[en[i] - 1] = True, True
-    where = np.full(idx[-1] + cols + 1, -1, np.int32)
-    for p in range(npts):
-        where[idx[p]] = p
     gap2 = gap * gap
-    new_k, new_d = lab.copy(), dist.copy()
+    nw = len(where)
+    chg_p = np.empty(npts, np.int64)
+    chg_k = np.empty(npts, np.int64)
+    chg_d = np.empty(npts)
     for _ in range(passes):
+        nc = 0
         for p in range(npts):
             if lab[p] >= 0 and not is_end[p]:
                 continue
             bk, bd = lab[p], dist[p]
+            changed = False
             for o in range(4):
-                off = 1 if o == 0 else (-1 if o == 1 else (cols if o == 2 else -cols))
-                qi = idx[p] + off
-                if qi < 0 or qi >= len(where):
-                    continue
-                if o < 2 and not (0 <= col[p] + off < cols):
-                    continue
-                nb = where[qi]
-                if nb < 0:
-                    continue
+                if o < 2:  # same row: the previous / next valid point, if adjacent
+                    nb = p + 1 if o == 0 else p - 1
+                    if nb < 0 or nb >= npts or idx[nb] != idx[p] + (1 if o == 0 else -1):
+                        continue
+                    if not (0 <= col[p] + (1 if o == 0 else -1) < cols):
+                        continue
+                else:
+                    qi = idx[p] + (cols if o == 2 else -cols)
+                    if qi < 0 or qi >= nw:
+                        continue
+                    nb = where[qi]
+                    if nb < 0:
+                        continue
                 k = lab[nb]
                 if k < 0 or k == bk:
                     continue
@@ -342,6 +354,10 @@ def refine_points(
                 )
                 if d <= thr[k] and d < bd:
                     bk, bd = k, d
-            new_k[p], new_d[p] = bk, bd
-        lab[:], dist[:] = new_k, new_d
+                    changed = True
+            if changed:
+                chg_p[nc], chg_k[nc], chg_d[nc] = p, bk, bd
+                nc += 1
+        for c in range(nc):
+            lab[chg_p[c]], dist[chg_p[c]] = chg_k[c], chg_d[c]
     return lab
