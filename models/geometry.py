@@ -86,6 +86,11 @@ class Tread:
     """True for the top landing."""
     confidence: float = 1.0
     """Confidence in [0, 1]; 1 for ground truth, fusion raises it with repeated sightings."""
+    width_seen: float | None = None
+    """The width actually observed [m] when ``width`` is not a measurement but a prior (an
+    end of the tread out of view, ``width`` taken from the fully seen treads of the flight:
+    :func:`perception.stairs_treads.flight_width`); None when ``width`` was measured (or is
+    the ground truth). The outline ``polygon`` always stays the observed one."""
 
     @property
     def height(self) -> float:
@@ -140,7 +145,7 @@ class StairModel:
                 "polygon": np.asarray(t.polygon, float).tolist(),
                 "is_landing": bool(t.is_landing),
                 "confidence": float(t.confidence),
-            }
+            } | ({} if t.width_seen is None else {"width_seen": float(t.width_seen)})
 
         return {
             "source": self.source,
@@ -163,6 +168,7 @@ class StairModel:
                 polygon=np.asarray(t["polygon"], float),
                 is_landing=bool(t.get("is_landing", False)),
                 confidence=float(t.get("confidence", 1.0)),
+                width_seen=None if t.get("width_seen") is None else float(t["width_seen"]),
             )
 
         return StairModel(

@@ -83,7 +83,12 @@ from perception.stairs_outline import (
     gaps_and_extents,
     prepare_outlines,
 )
-from perception.stairs_treads import complete_partial_fronts, edge_lines, tread_record
+from perception.stairs_treads import (
+    complete_partial_fronts,
+    edge_lines,
+    flight_width,
+    tread_record,
+)
 from perception.stairs_winders import pool_walking_line
 
 _DEFAULT_CONFIG = StairConfig()
@@ -192,6 +197,7 @@ def reconstruct(
             raise PerceptionError("no tread edge could be found")
     if cfg.walking_line == "extents":
         pool_walking_line(steps, cfg)
+    flight_width(steps, cfg)
 
     _rises(results, floor, cfg)
     treads = []
@@ -225,6 +231,7 @@ def reconstruct(
                 polygon=np.array([(x, y, z_of((x, y))) for x, y in outline]),
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
+                width_seen=None if landing else r.get("width_seen"),
             )
         )
     landing_tread = treads.pop() if is_landing else None

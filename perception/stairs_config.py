@@ -89,6 +89,25 @@ class StairConfig:
     partial_min_depth: float = 0.15
     """...with no tread bounded by two risers in view, such a tread shallower than this is
     dropped (its front is out of view, its depth unknown) [m]."""
+    partial_back_from_outline: bool = True
+    """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
+    edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's
+    front edge (the step above bounds it; its riser unseen): stereo two-point bench frames,
+    the lowest tread in view had its front cut by the view, depth 21 cm short (ours)."""
+    flight_width_prior: bool = True
+    """Model prior (ours; a flight has one width, as every real straight or spiral flight):
+    a tread narrower than the flight's width by more than ``flight_width_tolerance`` has an
+    end out of view (cut by the field of view, hidden by the newel or the treads above) and
+    takes the flight's width, the median width of its treads; the width it
+    showed is kept in :attr:`models.geometry.Tread.width_seen` and its outline stays the
+    observed one (:func:`perception.stairs_treads.flight_width`)."""
+    flight_width_tolerance: float = 0.03
+    """A tread narrower than the flight's width by more than this has an end out of view
+    [m] (ours: 3 x the 1 cm width error of the treads whose ends were in view, lidar
+    scan-line bench frames)."""
+    flight_width_min_treads: int = 2
+    """Treads (not completed from a partial view) needed to set the flight's width
+    (fewer: no prior) [-] (ours)."""
     edge_merge_deg: float = 8.0
     """Hull edges within this angle of each other form one straight side [deg]."""
     floor_height: float | None = 0.0
@@ -153,6 +172,7 @@ class StairConfig:
             "winder_axis_tolerance",
             "shared_edge_max_gap",
             "partial_min_depth",
+            "flight_width_tolerance",
         )
         for name in positive:
             v = getattr(self, name)
@@ -163,6 +183,14 @@ class StairConfig:
         if not 0.0 <= self.partial_depth_fraction < 1.0:
             raise ConfigError(
                 "stairs.partial_depth_fraction", self.partial_depth_fraction, "in [0, 1)"
+            )
+        for name in ("flight_width_prior", "partial_back_from_outline"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"stairs.{name}", getattr(self, name), "True or False")
+        n = self.flight_width_min_treads
+        if isinstance(n, bool) or not (isinstance(n, int) and n >= 1):
+            raise ConfigError(
+                "stairs.flight_width_min_treads", self.flight_width_min_treads, "an integer >= 1"
             )
         if not 0.0 < self.min_back_fraction <= 1.0:
             raise ConfigError("stairs.min_back_fraction", self.min_back_fraction, "in (0, 1]")

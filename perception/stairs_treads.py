@@ -198,8 +198,13 @@ def complete_partial_fronts(
     full = [r for r in results if r["risers"] == 2]
     depth = statistics.median(r["depth"] for r in full) if full else None
     drop = []
+    by_k = {r["k"]: r for r in results}
     for r in results:
-        if r["riser"] is not None or r["back_riser"] is None:
+        if r["riser"] is not None:
+            continue
+        if r["back_riser"] is None and not (
+            cfg.partial_back_from_outline and _bounded_above(r, by_k.get(r["k"] + 1), cfg)
+        ):
             continue
         if depth is None:
             if r["depth"] < cfg.partial_min_depth:
@@ -223,6 +228,43 @@ def complete_partial_fronts(
     return drop
 
 
+def _bounded_above(r: dict, above: dict | None, cfg: StairConfig) -> bool:
+    """Whether the back edge of record ``r`` lies on the front edge of the tread ``above``
+    (the next one in the chain): within ``edge_merge_deg`` of parallel and
+    ``shared_edge_max_gap`` [m] apart at the back edge's midpoint."""
+    if above is None:
+        return False
+    (ax, ay), (bx, by, bc) = r["line_b"][:2], above["line_f"][:3]
+    if ax * bx + ay * by < math.cos(math.radians(cfg.edge_merge_deg)):
+        return False
+    (b0, b1) = r["b"]
+    mx, my = (b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2
+    return abs(bx * mx + by * my - bc) <= cfg.shared_edge_max_gap
+
+
+def flight_width(steps: list[dict], cfg: StairConfig) -> None:
+    """The flight-width prior (``StairConfig.flight_width_prior``, ours), in place.
+
+    A flight has one width: the median width of its treads not completed from a partial
+    view (:func:`complete_partial_fronts`), when there are at least
+    ``flight_width_min_treads`` (2) of them (most treads of a scan show both ends; a cut
+    tread is narrower, never wider). A tread narrower than that by more than
+    ``flight_width_tolerance`` (3 cm) has an end out of view: its width becomes the
+    flight's and ``width_seen`` keeps what it showed. Nothing else moves (the outline and
+    the walking line stay the observed ones).
+    """
+    if not cfg.flight_width_prior:
+        return
+    tol = cfg.flight_width_tolerance
+    seen = [r["width"] for r in steps if not r.get("partial")]
+    if len(seen) < cfg.flight_width_min_treads:
+        return
+    width = statistics.median(seen)
+    for r in steps:
+        if r["width"] < width - tol:
+            r["width_seen"], r["width"] = r["width"], width
+
+
 def _turn(line_f, line_b) -> float:
     """Signed angle from the front edge's normal to the back edge's [rad]."""
     return math.atan2(
@@ -231,4 +273,4 @@ def _turn(line_f, line_b) -> float:
     )
 
 
-__all__ = ["complete_partial_fronts", "edge_lines", "tread_record"]
+__all__ = ["complete_partial_fronts", "edge_lines", "flight_width", "tread_record"]
