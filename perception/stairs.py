@@ -36,7 +36,13 @@ partial views and clutter:
 - a riser must have its top at its tread's height, its bottom not below the level under
   it, and the tread below (for the first tread, the viewpoint) in front of it, so posts
   and walls behind a tread are not taken for its riser;
-- planes fitting their points badly (rms above ``max_plane_rms``) are not used.
+- planes fitting their points badly (rms above ``max_plane_rms``) are not used;
+- model priors, each behind a config switch: risers perpendicular to their treads
+  (``vertical_risers``); a tread seen only over its back part, bounded by a riser or by
+  the tread above (``partial_back_from_outline``), takes the going of the treads bounded
+  by two risers; a tread narrower than the flight's median width has an end out of view
+  and takes that width (``flight_width_prior``), keeping what it showed in
+  :attr:`models.geometry.Tread.width_seen`.
 
 Modules: :mod:`perception.stairs_config` (thresholds), :mod:`perception.stairs_outline`
 (levels, outlines, gaps and extents), :mod:`perception.stairs_levels` (stage 2 and the

@@ -89,6 +89,17 @@ class StairConfig:
     partial_min_depth: float = 0.15
     """...with no tread bounded by two risers in view, such a tread shallower than this is
     dropped (its front is out of view, its depth unknown) [m]."""
+    vertical_risers: bool = True
+    """Model prior (ours; risers of real stairs are vertical, treads horizontal, as in the
+    stair model of the paper, which intersects treads with risers at right angles): a
+    riser is taken as the plane perpendicular to its tread through its points' centroid
+    (its fitted normal without the part along the tread's normal), so the tread below and
+    the tread above it get nearly the same edge line. False: the fitted riser plane meets
+    each tread plane (lidar risers come out tilted by range noise, a few degrees, which
+    puts the two treads' edges apart: 0.8 cm over a 12 cm rise on a bench riser). Bench
+    frames of seed 0, single scans, depth (lidar scan-line / two-point, stereo scan-line /
+    two-point): 1.31 / 1.13 / 1.39 / 1.33 cm fitted planes, 0.98 / 1.02 / 1.01 / 1.35 cm
+    with this prior."""
     partial_back_from_outline: bool = True
     """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
     edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's
@@ -184,7 +195,7 @@ class StairConfig:
             raise ConfigError(
                 "stairs.partial_depth_fraction", self.partial_depth_fraction, "in [0, 1)"
             )
-        for name in ("flight_width_prior", "partial_back_from_outline"):
+        for name in ("flight_width_prior", "partial_back_from_outline", "vertical_risers"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"stairs.{name}", getattr(self, name), "True or False")
         n = self.flight_width_min_treads

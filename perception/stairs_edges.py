@@ -35,7 +35,18 @@ class Riser:
     """A vertical plane that may be a riser: its xy line ``n_xy . q = c_xy``, its heights,
     and the extents along the line of its outline's top and bottom vertices."""
 
-    __slots__ = ("normal", "offset", "n_xy", "c_xy", "zmin", "zmax", "width", "top", "bottom")
+    __slots__ = (
+        "normal",
+        "offset",
+        "centroid",
+        "n_xy",
+        "c_xy",
+        "zmin",
+        "zmax",
+        "width",
+        "top",
+        "bottom",
+    )
 
     def __init__(self, plane: Plane, z: tuple, t: tuple, top: tuple, bottom: tuple):
         nx, ny, nz = plane.normal.tolist()
@@ -43,7 +54,8 @@ class Riser:
         self.normal = (nx, ny, nz)
         self.offset = float(plane.offset)
         self.n_xy = (nx / h, ny / h)
-        cx, cy, _ = plane.centroid.tolist()
+        cx, cy, cz = plane.centroid.tolist()
+        self.centroid = (cx, cy, cz)
         self.c_xy = self.n_xy[0] * cx + self.n_xy[1] * cy
         self.zmin, self.zmax = z
         self.width = t[1] - t[0]
@@ -138,14 +150,27 @@ def attach_risers(
     return out
 
 
-def riser_line(lv: Level, r: Riser, toward) -> tuple[float, float, float]:
+def riser_line(
+    lv: Level, r: Riser, toward, *, vertical: bool = False
+) -> tuple[float, float, float]:
     """xy line ``(nx, ny, c)`` where a tread plane meets a riser plane, ``n`` towards ``toward``.
 
     Substituting the tread's height ``z(x, y)`` into the riser's plane equation gives it.
+    With ``vertical`` (``StairConfig.vertical_risers``) the riser is first made
+    perpendicular to the tread (vertical when the tread is horizontal): its normal loses
+    its part along the tread's normal, and the plane passes through the riser's centroid.
     """
-    nt, nr = lv.normal, r.normal
+    nt = lv.normal
+    if vertical:
+        nr0 = r.normal
+        d = nr0[0] * nt[0] + nr0[1] * nt[1] + nr0[2] * nt[2]
+        nr = (nr0[0] - d * nt[0], nr0[1] - d * nt[1], nr0[2] - d * nt[2])
+        cx, cy, cz = r.centroid
+        offset = nr[0] * cx + nr[1] * cy + nr[2] * cz
+    else:
+        nr, offset = r.normal, r.offset
     k = nr[2] / nt[2]
-    ax, ay, b = nr[0] - k * nt[0], nr[1] - k * nt[1], r.offset - k * lv.offset
+    ax, ay, b = nr[0] - k * nt[0], nr[1] - k * nt[1], offset - k * lv.offset
     s = math.hypot(ax, ay)
     if ax * toward[0] + ay * toward[1] < 0:
         s = -s

@@ -44,6 +44,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
     """
     n_lv = len(chain)
     cents = [lv.cxy for lv in chain]
+    vert = cfg.vertical_risers
 
     def toward_tread(k: int) -> tuple[float, float]:
         r = front[k]
@@ -69,7 +70,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 a0 = (1.0, 0.0)
         a0 = _unit(*a0)
         if front[k] is not None:
-            line_f, src_f = riser_line(lv, front[k], toward_tread(k)), "riser"
+            line_f, src_f = riser_line(lv, front[k], toward_tread(k), vertical=vert), "riser"
         else:
             hull = hull_line(lv, (-a0[0], -a0[1]), cfg, cfg.edge_search_deg)
             if hull is None:
@@ -79,7 +80,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
         back_riser = front[k + 1] if k + 1 < n_lv else None
         reliable, seg = True, None
         if back_riser is not None:
-            line_b, src_b = riser_line(lv, back_riser, line_f), "riser"
+            line_b, src_b = riser_line(lv, back_riser, line_f, vertical=vert), "riser"
         else:
             src_b = "outline"
             hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
