@@ -93,6 +93,12 @@ class Tread:
     the ground truth). The outline ``polygon`` always stays the observed one."""
 
     @property
+    def observed_width(self) -> float:
+        """The width the sensor saw [m]: :attr:`width_seen` when ``width`` is a prior, else
+        :attr:`width` (for tests of partial views, which a prior width would hide)."""
+        return self.width if self.width_seen is None else float(self.width_seen)
+
+    @property
     def height(self) -> float:
         """Height of the top surface above the world floor [m]."""
         return float(self.center[2])

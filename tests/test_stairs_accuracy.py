@@ -56,8 +56,10 @@ def test_cut_tread_takes_the_flight_width_and_says_so():
     np.testing.assert_allclose(e.width, truth.treads[k].width, atol=TOL)
     assert e.width_seen is not None
     np.testing.assert_allclose(e.width_seen, 0.6 * truth.treads[k].width, atol=0.02)
+    np.testing.assert_allclose(e.observed_width, e.width_seen, atol=0.0)
     others = [s for s in model.treads if s is not e]
     assert others and all(s.width_seen is None for s in others)
+    assert all(s.observed_width == s.width for s in others)
     # The outline stays the observed one: it is not widened by the prior.
     w = np.array([-math.sin(e.yaw), math.cos(e.yaw)])
     s = np.asarray(e.polygon)[:, :2] @ w
