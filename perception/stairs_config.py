@@ -69,6 +69,12 @@ class StairConfig:
     winder_turn_tolerance_deg: float = 5.0
     """A winder whose turn differs from its run's median turn by more than this keeps its
     own walking line [deg]."""
+    winder_ragged_back: bool = True
+    """A winder whose back edge comes from its outline and turns unlike its run (by more
+    than ``winder_turn_tolerance_deg``: a ragged far boundary of the view) takes as back
+    edge its front edge turned by the run's median turn about the run's axis, the model of
+    a spiral's winders (ours; :mod:`perception.stairs_winders`). False: it keeps its own
+    walking line and back side."""
     winder_axis_tolerance: float = 0.10
     """A winder's edge lines must pass this close to its run's axis to take the run's
     walking line [m]."""
@@ -195,7 +201,12 @@ class StairConfig:
             raise ConfigError(
                 "stairs.partial_depth_fraction", self.partial_depth_fraction, "in [0, 1)"
             )
-        for name in ("flight_width_prior", "partial_back_from_outline", "vertical_risers"):
+        for name in (
+            "flight_width_prior",
+            "partial_back_from_outline",
+            "vertical_risers",
+            "winder_ragged_back",
+        ):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"stairs.{name}", getattr(self, name), "True or False")
         n = self.flight_width_min_treads

@@ -117,7 +117,27 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
         ends = [p for r in seen for p in (*r["f"], *r["b"])]
         radii = [math.dist(p, axis) for p in ends]
         radius = 0.5 * (min(radii) + max(radii))
-        for r in [r for r in rs if r.get("partial") or any(r is q for q in seen)]:
+        ragged = []
+        if cfg.winder_ragged_back:
+            # A back side from the outline turning unlike the run (a ragged far boundary):
+            # the front edge turned by the run's turn about the axis.
+            ragged = [
+                r
+                for r in rs
+                if not r.get("partial")
+                and r.get("back_riser") is None
+                and all(r is not q for q in seen)
+            ]
+        for r in ragged:
+            nx, ny, c = r["line_f"]
+            cs, sn = math.cos(turn), math.sin(turn)
+            bx, by = cs * nx - sn * ny, sn * nx + cs * ny
+            h = c - (nx * axis[0] + ny * axis[1])
+            r["line_b"] = (bx, by, bx * axis[0] + by * axis[1] + h)
+            r["u"] = _unit(nx + bx, ny + by)
+            r["ragged_back"] = True
+        keep = [r for r in rs if r.get("partial") or r.get("ragged_back")]
+        for r in keep + [r for r in rs if any(r is q for q in seen)]:
             if r.get("partial"):
                 # Front out of view: the back edge turned back by the run's turn about the
                 # axis (the distance of a line from the axis is kept).

@@ -136,3 +136,42 @@ def test_partly_seen_tread_bounded_by_the_tread_above_takes_the_going():
 def test_config_validation(field, value):
     with pytest.raises(ConfigError, match=field):
         StairConfig(**{field: value})
+
+
+def test_winder_with_a_ragged_back_side_takes_the_run_turn():
+    """A winder whose riser above is unseen and whose outline ends on a side turned 10 deg
+    off the true back edge (a ragged far boundary of the view): its back edge becomes its
+    front edge turned by the run's turn about the run's axis, so its depth on the walking
+    line is the true going (to 1 mm), not the ragged side's; without
+    ``winder_ragged_back`` it stays off by more than 1 cm."""
+    truth = spiral("left")
+    k = 5
+    t, nxt = truth.treads[k], truth.treads[k + 1]
+    a, b = front_edge(nxt)  # tread k's back edge
+    n_b = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
+    if n_b @ np.array([math.cos(t.yaw), math.sin(t.yaw)]) < 0:
+        n_b = -n_b
+    rot = math.radians(10.0)
+    n_r = np.array(
+        [
+            math.cos(rot) * n_b[0] - math.sin(rot) * n_b[1],
+            math.sin(rot) * n_b[0] + math.cos(rot) * n_b[1],
+        ]
+    )
+    m = (a + b) / 2 - 0.01 * n_b
+    ragged = clip_halfplane(t.polygon[:, :2], n_r, float(n_r @ m))
+    groups = surface_points(truth, surfaces=[s for s in range(len(truth.surfaces)) if s != k])
+    groups = [g for g in groups if not _is_riser_of(g, nxt)]
+    groups.append(sample_polygon(ragged, t.height, 0.01))
+    fa, fb = front_edge(t)
+    groups.append(sample_riser(fa, fb, truth.treads[k - 1].height, t.height, 0.02))
+    cfg = StairConfig(walking_line="extents")
+    model = reconstruct(planes_from_groups(groups), cfg)
+    e = next(s for s in model.treads if abs(s.height - t.height) < 0.01)
+    np.testing.assert_allclose(e.depth, t.depth, atol=TOL)  # 1 mm
+    np.testing.assert_allclose(e.yaw, t.yaw, atol=TOL)
+    old = reconstruct(
+        planes_from_groups(groups), dataclasses.replace(cfg, winder_ragged_back=False)
+    )
+    e = next(s for s in old.treads if abs(s.height - t.height) < 0.01)
+    assert abs(e.depth - t.depth) > 0.01, e.depth
