@@ -38,7 +38,8 @@ partial views and clutter:
   and walls behind a tread are not taken for its riser;
 - planes fitting their points badly (rms above ``max_plane_rms``) are not used;
 - model priors, each behind a config switch: risers perpendicular to their treads
-  (``vertical_risers``); a tread seen only over its back part, bounded by a riser or by
+  (``vertical_risers``, off by default); a winder's ragged back side turned by its run's
+  turn (``winder_ragged_back``); a tread seen only over its back part, bounded by a riser or by
   the tread above (``partial_back_from_outline``), takes the going of the treads bounded
   by two risers; a tread narrower than the flight's median width has an end out of view
   and takes that width (``flight_width_prior``), keeping what it showed in

@@ -95,7 +95,7 @@ class StairConfig:
     partial_min_depth: float = 0.15
     """...with no tread bounded by two risers in view, such a tread shallower than this is
     dropped (its front is out of view, its depth unknown) [m]."""
-    vertical_risers: bool = True
+    vertical_risers: bool = False
     """Model prior (ours; risers of real stairs are vertical, treads horizontal, as in the
     stair model of the paper, which intersects treads with risers at right angles): a
     riser is taken as the plane perpendicular to its tread through its points' centroid
@@ -104,8 +104,10 @@ class StairConfig:
     each tread plane (lidar risers come out tilted by range noise, a few degrees, which
     puts the two treads' edges apart: 0.8 cm over a 12 cm rise on a bench riser). Bench
     frames of seed 0, single scans, depth (lidar scan-line / two-point, stereo scan-line /
-    two-point): 1.31 / 1.13 / 1.39 / 1.33 cm fitted planes, 0.98 / 1.02 / 1.01 / 1.35 cm
-    with this prior."""
+    two-point): 0.94 / 1.13 / 1.39 / 1.33 cm off, 0.61 / 1.02 / 1.01 / 1.35 cm on. Off by
+    default: on, the stereo mission of seed 0 took other stances and stopped on tread 7
+    (tread 8 measured 0.957 m wide from one view, the trust check's limit 0.95 m; the
+    width was the same with this prior off on that scan's planes)."""
     partial_back_from_outline: bool = True
     """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
     edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's

@@ -175,3 +175,34 @@ def test_winder_with_a_ragged_back_side_takes_the_run_turn():
     )
     e = next(s for s in old.treads if abs(s.height - t.height) < 0.01)
     assert abs(e.depth - t.depth) > 0.01, e.depth
+
+
+def test_vertical_risers_put_both_treads_on_one_edge():
+    """Every riser's points leaning 4 deg about its mid height, its top along the ascent
+    (the tilt range noise gives lidar risers): the fitted riser plane meets the tread below
+    0.4 cm in front of the true edge and the tread above 0.4 cm behind it, so each depth
+    between two risers is 0.8 cm short; with
+    ``vertical_risers`` the riser is perpendicular to the treads through its centroid and
+    every depth is the true going (to 1 mm)."""
+    truth = spiral("left")
+    groups = []
+    lean = math.tan(math.radians(4.0))
+    for g in surface_points(truth):
+        if np.ptp(g[:, 2]) > 1e-6:  # a riser: its top along the ascent
+            a, b = g[np.argmin(g[:, 0] + g[:, 1])], g[np.argmax(g[:, 0] + g[:, 1])]
+            n = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm((b - a)[:2])
+            t = next(s for s in truth.surfaces if abs(s.height - g[:, 2].max()) < 1e-6)
+            if n @ np.array([math.cos(t.yaw), math.sin(t.yaw)]) < 0:
+                n = -n
+            zmid = 0.5 * (g[:, 2].min() + g[:, 2].max())
+            g = g.copy()
+            g[:, :2] += np.outer((g[:, 2] - zmid) * lean, n)
+        groups.append(g)
+    planes = planes_from_groups(groups)
+    tilted = reconstruct(planes, StairConfig())
+    upright = reconstruct(planes, StairConfig(vertical_risers=True))
+    assert len(upright.treads) == len(truth.treads) == len(tilted.treads)
+    for e, t in zip(upright.treads, truth.treads, strict=True):
+        np.testing.assert_allclose(e.depth, t.depth, atol=TOL, err_msg=f"tread {t.index}")
+    inner = [e.depth - t.depth for e, t in zip(tilted.treads, truth.treads, strict=True)][1:-1]
+    np.testing.assert_allclose(inner, -0.12 * lean, atol=2e-3)  # 0.84 cm short, to 2 mm
