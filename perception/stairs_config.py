@@ -117,7 +117,7 @@ class StairConfig:
     """Model prior (ours; a flight has one width, as every real straight or spiral flight):
     a tread narrower than the flight's width by more than ``flight_width_tolerance`` has an
     end out of view (cut by the field of view, hidden by the newel or the treads above) and
-    takes the flight's width, the median of the upper half of its treads' widths; the width it
+    takes the flight's width, the median width of its treads; the width it
     showed is kept in :attr:`models.geometry.Tread.width_seen` and its outline stays the
     observed one (:func:`perception.stairs_treads.flight_width`)."""
     flight_width_tolerance: float = 0.03

@@ -246,14 +246,10 @@ def _bounded_above(r: dict, above: dict | None, cfg: StairConfig) -> bool:
 def flight_width(steps: list[dict], cfg: StairConfig) -> None:
     """The flight-width prior (``StairConfig.flight_width_prior``, ours), in place.
 
-    A flight has one width: the median of the upper half of the widths of its treads not
-    completed from a partial view (:func:`complete_partial_fronts`), when there are at
-    least ``flight_width_min_treads`` (2) of them (an end out of view makes a tread
-    narrower, never wider, so the narrower half is left out; of two treads the wider one
-    counts). Bench frames of seed 0, single scans, width over all matched treads (lidar
-    scan-line / two-point, stereo scan-line / two-point): 3.64 / 9.59 / 3.17 / 6.42 cm
-    on 84e8867 (no prior), 1.54 / 2.32 / 2.27 / 1.56 cm with the median of all, 1.17 / 1.76 /
-    1.66 / 1.52 cm with the upper half. A tread narrower than that by more than
+    A flight has one width: the median width of its treads not completed from a partial
+    view (:func:`complete_partial_fronts`), when there are at least
+    ``flight_width_min_treads`` (2) of them (most treads of a scan show both ends; a cut
+    tread is narrower, never wider). A tread narrower than that by more than
     ``flight_width_tolerance`` (3 cm) has an end out of view: its width becomes the
     flight's and ``width_seen`` keeps what it showed. Nothing else moves (the outline and
     the walking line stay the observed ones).
@@ -261,10 +257,10 @@ def flight_width(steps: list[dict], cfg: StairConfig) -> None:
     if not cfg.flight_width_prior:
         return
     tol = cfg.flight_width_tolerance
-    seen = sorted(r["width"] for r in steps if not r.get("partial"))
+    seen = [r["width"] for r in steps if not r.get("partial")]
     if len(seen) < cfg.flight_width_min_treads:
         return
-    width = statistics.median(seen[len(seen) // 2 :])  # the upper half: cuts only narrow
+    width = statistics.median(seen)
     for r in steps:
         if r["width"] < width - tol:
             r["width_seen"], r["width"] = r["width"], width
