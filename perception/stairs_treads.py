@@ -252,7 +252,11 @@ def flight_width(steps: list[dict], cfg: StairConfig) -> None:
     tread is narrower, never wider). A tread narrower than that by more than
     ``flight_width_tolerance`` (3 cm) has an end out of view: its width becomes the
     flight's and ``width_seen`` keeps what it showed. Nothing else moves (the outline and
-    the walking line stay the observed ones).
+    the walking line stay the observed ones). Bench frames of seed 0, single scans, width
+    over all matched treads (lidar scan-line / two-point, stereo scan-line / two-point):
+    3.64 / 9.59 / 3.17 / 6.42 cm on 84e8867 (no prior), 1.54 / 2.32 / 2.27 / 1.56 cm with
+    it. The median of the upper half of the widths gave 1.17 / 1.76 / 1.66 / 1.52 cm, but
+    with 2 % lidar outliers it took over-wide treads (0.995 m) and the mission fell.
     """
     if not cfg.flight_width_prior:
         return
