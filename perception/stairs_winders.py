@@ -127,6 +127,8 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
                 if not r.get("partial")
                 and r.get("back_riser") is None
                 and all(r is not q for q in seen)
+                and abs(r["line_f"][2] - r["line_f"][0] * axis[0] - r["line_f"][1] * axis[1])
+                <= cfg.winder_axis_tolerance  # the turned back edge keeps this distance
             ]
         for r in ragged:
             nx, ny, c = r["line_f"]
