@@ -36,7 +36,14 @@ partial views and clutter:
 - a riser must have its top at its tread's height, its bottom not below the level under
   it, and the tread below (for the first tread, the viewpoint) in front of it, so posts
   and walls behind a tread are not taken for its riser;
-- planes fitting their points badly (rms above ``max_plane_rms``) are not used.
+- planes fitting their points badly (rms above ``max_plane_rms``) are not used;
+- model priors, each behind a config switch: risers perpendicular to their treads
+  (``vertical_risers``, off by default); a winder's ragged back side turned by its run's
+  turn (``winder_ragged_back``); a tread seen only over its back part, bounded by a riser or by
+  the tread above (``partial_back_from_outline``), takes the going of the treads bounded
+  by two risers; a tread narrower than the flight's median width has an end out of view
+  and takes that width (``flight_width_prior``), keeping what it showed in
+  :attr:`models.geometry.Tread.width_seen`.
 
 Modules: :mod:`perception.stairs_config` (thresholds), :mod:`perception.stairs_outline`
 (levels, outlines, gaps and extents), :mod:`perception.stairs_levels` (stage 2 and the
@@ -83,7 +90,12 @@ from perception.stairs_outline import (
     gaps_and_extents,
     prepare_outlines,
 )
-from perception.stairs_treads import complete_partial_fronts, edge_lines, tread_record
+from perception.stairs_treads import (
+    complete_partial_fronts,
+    edge_lines,
+    flight_width,
+    tread_record,
+)
 from perception.stairs_winders import pool_walking_line
 
 _DEFAULT_CONFIG = StairConfig()
@@ -192,6 +204,7 @@ def reconstruct(
             raise PerceptionError("no tread edge could be found")
     if cfg.walking_line == "extents":
         pool_walking_line(steps, cfg)
+    flight_width(steps, cfg)
 
     _rises(results, floor, cfg)
     treads = []
@@ -225,6 +238,7 @@ def reconstruct(
                 polygon=np.array([(x, y, z_of((x, y))) for x, y in outline]),
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
+                width_seen=None if landing else r.get("width_seen"),
             )
         )
     landing_tread = treads.pop() if is_landing else None

@@ -69,6 +69,12 @@ class StairConfig:
     winder_turn_tolerance_deg: float = 5.0
     """A winder whose turn differs from its run's median turn by more than this keeps its
     own walking line [deg]."""
+    winder_ragged_back: bool = True
+    """A winder whose back edge comes from its outline and turns unlike its run (by more
+    than ``winder_turn_tolerance_deg``: a ragged far boundary of the view) takes as back
+    edge its front edge turned by the run's median turn about the run's axis, the model of
+    a spiral's winders (ours; :mod:`perception.stairs_winders`). False: it keeps its own
+    walking line and back side."""
     winder_axis_tolerance: float = 0.10
     """A winder's edge lines must pass this close to its run's axis to take the run's
     walking line [m]."""
@@ -89,6 +95,38 @@ class StairConfig:
     partial_min_depth: float = 0.15
     """...with no tread bounded by two risers in view, such a tread shallower than this is
     dropped (its front is out of view, its depth unknown) [m]."""
+    vertical_risers: bool = False
+    """Model prior (ours; risers of real stairs are vertical, treads horizontal, as in the
+    stair model of the paper, which intersects treads with risers at right angles): a
+    riser is taken as the plane perpendicular to its tread through its points' centroid
+    (its fitted normal without the part along the tread's normal), so the tread below and
+    the tread above it get nearly the same edge line. False: the fitted riser plane meets
+    each tread plane (lidar risers come out tilted by range noise, a few degrees, which
+    puts the two treads' edges apart: 0.8 cm over a 12 cm rise on a bench riser). Bench
+    frames of seed 0, single scans, depth (lidar scan-line / two-point, stereo scan-line /
+    two-point): 0.94 / 1.13 / 1.39 / 1.33 cm off, 0.61 / 1.02 / 1.01 / 1.35 cm on. Off by
+    default: on, the stereo mission of seed 0 took other stances and stopped on tread 7
+    (tread 8 measured 0.957 m wide from one view, the trust check's limit 0.95 m; the
+    width was the same with this prior off on that scan's planes)."""
+    partial_back_from_outline: bool = True
+    """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
+    edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's
+    front edge (the step above bounds it; its riser unseen): stereo two-point bench frames,
+    the lowest tread in view had its front cut by the view, depth 21 cm short (ours)."""
+    flight_width_prior: bool = True
+    """Model prior (ours; a flight has one width, as every real straight or spiral flight):
+    a tread narrower than the flight's width by more than ``flight_width_tolerance`` has an
+    end out of view (cut by the field of view, hidden by the newel or the treads above) and
+    takes the flight's width, the median width of its treads; the width it
+    showed is kept in :attr:`models.geometry.Tread.width_seen` and its outline stays the
+    observed one (:func:`perception.stairs_treads.flight_width`)."""
+    flight_width_tolerance: float = 0.03
+    """A tread narrower than the flight's width by more than this has an end out of view
+    [m] (ours: 3 x the 1 cm width error of the treads whose ends were in view, lidar
+    scan-line bench frames)."""
+    flight_width_min_treads: int = 2
+    """Treads (not completed from a partial view) needed to set the flight's width
+    (fewer: no prior) [-] (ours)."""
     edge_merge_deg: float = 8.0
     """Hull edges within this angle of each other form one straight side [deg]."""
     floor_height: float | None = 0.0
@@ -153,6 +191,7 @@ class StairConfig:
             "winder_axis_tolerance",
             "shared_edge_max_gap",
             "partial_min_depth",
+            "flight_width_tolerance",
         )
         for name in positive:
             v = getattr(self, name)
@@ -163,6 +202,19 @@ class StairConfig:
         if not 0.0 <= self.partial_depth_fraction < 1.0:
             raise ConfigError(
                 "stairs.partial_depth_fraction", self.partial_depth_fraction, "in [0, 1)"
+            )
+        for name in (
+            "flight_width_prior",
+            "partial_back_from_outline",
+            "vertical_risers",
+            "winder_ragged_back",
+        ):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"stairs.{name}", getattr(self, name), "True or False")
+        n = self.flight_width_min_treads
+        if isinstance(n, bool) or not (isinstance(n, int) and n >= 1):
+            raise ConfigError(
+                "stairs.flight_width_min_treads", self.flight_width_min_treads, "an integer >= 1"
             )
         if not 0.0 < self.min_back_fraction <= 1.0:
             raise ConfigError("stairs.min_back_fraction", self.min_back_fraction, "in (0, 1]")

@@ -44,6 +44,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
     """
     n_lv = len(chain)
     cents = [lv.cxy for lv in chain]
+    vert = cfg.vertical_risers
 
     def toward_tread(k: int) -> tuple[float, float]:
         r = front[k]
@@ -69,7 +70,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 a0 = (1.0, 0.0)
         a0 = _unit(*a0)
         if front[k] is not None:
-            line_f, src_f = riser_line(lv, front[k], toward_tread(k)), "riser"
+            line_f, src_f = riser_line(lv, front[k], toward_tread(k), vertical=vert), "riser"
         else:
             hull = hull_line(lv, (-a0[0], -a0[1]), cfg, cfg.edge_search_deg)
             if hull is None:
@@ -79,7 +80,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
         back_riser = front[k + 1] if k + 1 < n_lv else None
         reliable, seg = True, None
         if back_riser is not None:
-            line_b, src_b = riser_line(lv, back_riser, line_f), "riser"
+            line_b, src_b = riser_line(lv, back_riser, line_f, vertical=vert), "riser"
         else:
             src_b = "outline"
             hull = hull_line(lv, line_f[:2], cfg, cfg.max_turn_deg)
@@ -198,8 +199,13 @@ def complete_partial_fronts(
     full = [r for r in results if r["risers"] == 2]
     depth = statistics.median(r["depth"] for r in full) if full else None
     drop = []
+    by_k = {r["k"]: r for r in results}
     for r in results:
-        if r["riser"] is not None or r["back_riser"] is None:
+        if r["riser"] is not None:
+            continue
+        if r["back_riser"] is None and not (
+            cfg.partial_back_from_outline and _bounded_above(r, by_k.get(r["k"] + 1), cfg)
+        ):
             continue
         if depth is None:
             if r["depth"] < cfg.partial_min_depth:
@@ -223,6 +229,47 @@ def complete_partial_fronts(
     return drop
 
 
+def _bounded_above(r: dict, above: dict | None, cfg: StairConfig) -> bool:
+    """Whether the back edge of record ``r`` lies on the front edge of the tread ``above``
+    (the next one in the chain): within ``edge_merge_deg`` of parallel and
+    ``shared_edge_max_gap`` [m] apart at the back edge's midpoint."""
+    if above is None:
+        return False
+    (ax, ay), (bx, by, bc) = r["line_b"][:2], above["line_f"][:3]
+    if ax * bx + ay * by < math.cos(math.radians(cfg.edge_merge_deg)):
+        return False
+    (b0, b1) = r["b"]
+    mx, my = (b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2
+    return abs(bx * mx + by * my - bc) <= cfg.shared_edge_max_gap
+
+
+def flight_width(steps: list[dict], cfg: StairConfig) -> None:
+    """The flight-width prior (``StairConfig.flight_width_prior``, ours), in place.
+
+    A flight has one width: the median width of its treads not completed from a partial
+    view (:func:`complete_partial_fronts`), when there are at least
+    ``flight_width_min_treads`` (2) of them (most treads of a scan show both ends; a cut
+    tread is narrower, never wider). A tread narrower than that by more than
+    ``flight_width_tolerance`` (3 cm) has an end out of view: its width becomes the
+    flight's and ``width_seen`` keeps what it showed. Nothing else moves (the outline and
+    the walking line stay the observed ones). Bench frames of seed 0, single scans, width
+    over all matched treads (lidar scan-line / two-point, stereo scan-line / two-point):
+    3.64 / 9.59 / 3.17 / 6.42 cm on 84e8867 (no prior), 1.54 / 2.32 / 2.27 / 1.56 cm with
+    it. The median of the upper half of the widths gave 1.17 / 1.76 / 1.66 / 1.52 cm, but
+    with 2 % lidar outliers it took over-wide treads (0.995 m) and the mission fell.
+    """
+    if not cfg.flight_width_prior:
+        return
+    tol = cfg.flight_width_tolerance
+    seen = [r["width"] for r in steps if not r.get("partial")]
+    if len(seen) < cfg.flight_width_min_treads:
+        return
+    width = statistics.median(seen)
+    for r in steps:
+        if r["width"] < width - tol:
+            r["width_seen"], r["width"] = r["width"], width
+
+
 def _turn(line_f, line_b) -> float:
     """Signed angle from the front edge's normal to the back edge's [rad]."""
     return math.atan2(
@@ -231,4 +278,4 @@ def _turn(line_f, line_b) -> float:
     )
 
 
-__all__ = ["complete_partial_fronts", "edge_lines", "tread_record"]
+__all__ = ["complete_partial_fronts", "edge_lines", "flight_width", "tread_record"]
