@@ -177,6 +177,7 @@ def from_edges(t: Tread, f0, f1, b0, b1) -> Tread | None:
         yaw=math.atan2(u[1], u[0]),
         depth=depth,
         width=float(max(np.linalg.norm(f1 - f0), np.linalg.norm(b1 - b0))),
+        width_seen=None,  # measured from the two edges, not a prior
         polygon=np.array([[*q, z] for q in (f0, b0, b1, f1)]),
     )
 

@@ -9,6 +9,7 @@ from test_stairs import TOL, assert_matches, planes_for, spiral
 
 from models.errors import ConfigError
 from perception.fusion import FusionConfig, consistent, containment, fuse
+from perception.fusion_edges import from_edges
 from perception.stairs import reconstruct
 
 
@@ -435,3 +436,13 @@ def test_sighted_tread_that_fits_no_neighbour_loses_confidence(truth):
     # A tread kept from an earlier scan is not doubted again (no compounding).
     later = dataclasses.replace(model, treads=model.treads[7:], landing=model.landing)
     assert fuse(fused, later, cfg).treads[4].confidence == pytest.approx(0.5 * t.confidence)
+
+
+def test_tread_rebuilt_from_edges_drops_a_width_prior(truth):
+    """A tread whose width was the flight-width prior (``width_seen`` set) and is rebuilt
+    from edges has a measured width again: ``width_seen`` is cleared, not carried over."""
+    t = dataclasses.replace(truth.treads[2], width_seen=0.5)
+    p = np.asarray(t.polygon, float)
+    rebuilt = from_edges(t, p[0], p[3], p[1], p[2])
+    assert rebuilt is not None and rebuilt.width_seen is None
+    np.testing.assert_allclose(rebuilt.width, truth.treads[2].width, atol=1e-9)
