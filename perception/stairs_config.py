@@ -69,12 +69,14 @@ class StairConfig:
     winder_turn_tolerance_deg: float = 5.0
     """A winder whose turn differs from its run's median turn by more than this keeps its
     own walking line [deg]."""
-    winder_ragged_back: bool = True
+    winder_ragged_back: bool = False
     """A winder whose back edge comes from its outline and turns unlike its run (by more
     than ``winder_turn_tolerance_deg``: a ragged far boundary of the view) takes as back
     edge its front edge turned by the run's median turn about the run's axis, the model of
     a spiral's winders (ours; :mod:`perception.stairs_winders`). False: it keeps its own
-    walking line and back side."""
+    walking line and back side. Off by default: with the refined scan-line planes it made
+    the seed-4 mission stop on tread 6 (tread 7 measured 0.950 m wide three scans in a
+    row; ``stairclimb climb --no-video --seed 4``, top in 5 scans with it off)."""
     winder_axis_tolerance: float = 0.10
     """A winder's edge lines must pass this close to its run's axis to take the run's
     walking line [m]."""

@@ -110,7 +110,7 @@ def test_partly_seen_tread_bounded_by_the_tread_above_takes_the_going():
     groups = surface_points(truth, surfaces=[s for s in range(len(truth.surfaces)) if s != k])
     groups = [g for g in groups if not _is_riser_of(g, nxt)]
     groups.append(sample_polygon(strip, t.height, 0.01))
-    cfg = StairConfig(walking_line="extents")
+    cfg = StairConfig(walking_line="extents", winder_ragged_back=True)
     model = reconstruct(planes_from_groups(groups), cfg)
     e = next(s for s in model.treads if abs(s.height - t.height) < 0.01)
     np.testing.assert_allclose(e.depth, t.depth, atol=TOL)  # 1 mm
@@ -142,8 +142,8 @@ def test_winder_with_a_ragged_back_side_takes_the_run_turn():
     """A winder whose riser above is unseen and whose outline ends on a side turned 10 deg
     off the true back edge (a ragged far boundary of the view): its back edge becomes its
     front edge turned by the run's turn about the run's axis, so its depth on the walking
-    line is the true going (to 1 mm), not the ragged side's; without
-    ``winder_ragged_back`` it stays off by more than 1 cm."""
+    line is the true going (to 1 mm), not the ragged side's, with ``winder_ragged_back``
+    on; with it off (the default) it stays off by more than 1 cm."""
     truth = spiral("left")
     k = 5
     t, nxt = truth.treads[k], truth.treads[k + 1]
