@@ -110,7 +110,7 @@ def test_partly_seen_tread_bounded_by_the_tread_above_takes_the_going():
     groups = surface_points(truth, surfaces=[s for s in range(len(truth.surfaces)) if s != k])
     groups = [g for g in groups if not _is_riser_of(g, nxt)]
     groups.append(sample_polygon(strip, t.height, 0.01))
-    cfg = StairConfig(walking_line="extents", winder_ragged_back=True)
+    cfg = StairConfig(walking_line="extents")
     model = reconstruct(planes_from_groups(groups), cfg)
     e = next(s for s in model.treads if abs(s.height - t.height) < 0.01)
     np.testing.assert_allclose(e.depth, t.depth, atol=TOL)  # 1 mm
@@ -165,7 +165,7 @@ def test_winder_with_a_ragged_back_side_takes_the_run_turn():
     groups.append(sample_polygon(ragged, t.height, 0.01))
     fa, fb = front_edge(t)
     groups.append(sample_riser(fa, fb, truth.treads[k - 1].height, t.height, 0.02))
-    cfg = StairConfig(walking_line="extents")
+    cfg = StairConfig(walking_line="extents", winder_ragged_back=True)
     model = reconstruct(planes_from_groups(groups), cfg)
     e = next(s for s in model.treads if abs(s.height - t.height) < 0.01)
     np.testing.assert_allclose(e.depth, t.depth, atol=TOL)  # 1 mm
