@@ -305,6 +305,12 @@ def stereo_segmenter_config(method: str, *, focal_px: float = RIG_FOCAL_PX):
     (SGBM rounds creases and nosings: fitted with their border rows, risers tilted by 5-13
     deg on our frames, 3-7 deg without, and the treads' back edges came 2-3 cm short).
 
+    ``scanline`` fits its planes by total least squares over all points
+    (``line_mean_fits`` off): the line-mean fits model the lidar's range noise, which lies
+    along the beam; on the filtered SGBM depth they tilted the risers (bench seed 0,
+    `stereo/scanline`: perpendicular 5.08 deg with them, 4.22 without; depth 1.53 vs
+    1.37 cm; `stairclimb bench perception --methods scanline --sensors stereo`).
+
     Args:
         method: Segmenter name (:data:`perception.planes.METHODS`).
         focal_px: Focal length of the full-resolution images [px].
@@ -318,6 +324,10 @@ def stereo_segmenter_config(method: str, *, focal_px: float = RIG_FOCAL_PX):
         return NCutsConfig(
             noise_per_depth2=per_depth2, min_plane_points=25, min_segment_pixels=15, fit_erosion=1
         )
+    if method == "scanline":
+        from perception.planes.scanline import ScanlineConfig
+
+        return ScanlineConfig(line_mean_fits=False)
     return None
 
 

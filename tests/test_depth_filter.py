@@ -114,7 +114,9 @@ def test_depth_sigma_is_the_stereo_z2_model():
     np.testing.assert_allclose(depth_sigma(2.0, 416.0, 0.1, 0.25), 4 * 0.25 / 41.6, atol=1e-12)
     cfg = stereo_segmenter_config("ncuts")
     np.testing.assert_allclose(cfg.noise_per_depth2, 0.25 / (RIG_FOCAL_PX * 0.1), rtol=1e-12)
-    assert stereo_segmenter_config("scanline") is None
+    assert stereo_segmenter_config("two_point") is None
+    # Scan-line grouping keeps total least squares on SGBM depth (no lidar line-mean fits).
+    assert stereo_segmenter_config("scanline").line_mean_fits is False
 
 
 def test_lift_labels_spreads_block_labels_to_valid_pixels():
