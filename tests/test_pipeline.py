@@ -27,7 +27,8 @@ def test_segmenter_for_lidar_and_stereo():
     assert stereo.method == "ncuts" and stereo.depth_filter
     assert stereo.config == stereo_segmenter_config("ncuts")
     st_scan = segmenter_for("stereo", "scanline")
-    assert st_scan.depth_filter and st_scan.config is None
+    assert st_scan.depth_filter and st_scan.config == stereo_segmenter_config("scanline")
+    assert segmenter_for("stereo", "two_point").config is None
 
 
 def test_perception_config_default_is_auto():
