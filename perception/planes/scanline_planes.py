@@ -25,7 +25,15 @@ from perception.planes.base import Plane
 from perception.planes.scanline_fit import njit
 from perception.planes.scanline_hull import hull, hull_xyz, hulls_xyz
 
-__all__ = ["build_planes", "hull", "hull_xyz", "hulls_xyz", "orient", "plane_arrays"]
+__all__ = [
+    "build_planes",
+    "hull",
+    "hull_xyz",
+    "hulls_xyz",
+    "orient",
+    "plane_arrays",
+    "use_fitted",
+]
 
 
 @njit(cache=True, error_model="numpy")
@@ -149,6 +157,48 @@ def orient(centroids, eigvecs, views, towards_views):
     return normals, offsets
 
 
+@njit(cache=True, error_model="numpy")
+def use_fitted(lab, min_points, fitted_normals, use, centroids, covs, normals, offsets, rms):
+    """Replace, in place, the normal, offset [m] and rms [m] of each kept plane whose label
+    has ``use``: the fitted normal turned like the inliers' fit, the offset through the
+    inliers' centroid, the rms about that plane (``sqrt(n^T C n)``); one compiled loop, the
+    same operations in the same order as the numpy expressions it replaced (same bits).
+
+    Args:
+        lab: Label per valid point (-1: none), 0..num-1 with ``num = len(use)``.
+        min_points: Labels with fewer points were dropped (as :func:`plane_arrays`).
+        fitted_normals, use: Per label (num, 3) unit normals and (num,) bool.
+        centroids, covs: Per kept plane (K, 3) [m] and (K, 3, 3) [m^2].
+        normals, offsets, rms: Per kept plane, updated in place.
+    """
+    num = len(use)
+    count = np.zeros(num, np.int64)
+    for k in lab:
+        if k >= 0:
+            count[k] += 1
+    K = 0
+    for k in range(num):
+        if count[k] < min_points:
+            continue
+        if use[k]:
+            nx, ny, nz = fitted_normals[k, 0], fitted_normals[k, 1], fitted_normals[k, 2]
+            # numpy's einsum("ij,ij->i") sums three products as (p0 + p2) + p1 (two SIMD
+            # lanes), into an output of zeros.
+            dot = 0.0 + ((nx * normals[K, 0] + nz * normals[K, 2]) + ny * normals[K, 1])
+            sign = -1.0 if dot < 0 else 1.0
+            nx, ny, nz = nx * sign, ny * sign, nz * sign
+            normals[K, 0], normals[K, 1], normals[K, 2] = nx, ny, nz
+            off = (nx * centroids[K, 0] + nz * centroids[K, 2]) + ny * centroids[K, 1]
+            offsets[K] = 0.0 + off
+            n = (nx, ny, nz)
+            q = 0.0  # einsum("ki,kij,kj->k"): (n_i C_ij) n_j, i outer, j inner
+            for i in range(3):
+                for j in range(3):
+                    q += n[i] * covs[K, i, j] * n[j]
+            rms[K] = np.sqrt(max(q, 0.0))
+        K += 1
+
+
 def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     """:class:`Plane` objects of the labelled points, as :func:`base.make_plane` builds them.
 
@@ -180,14 +230,7 @@ def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0])
     if fitted is not None:
-        counts = np.bincount(lab[lab >= 0], minlength=num)
-        kept = np.flatnonzero(counts >= min_points)  # label of each plane, as plane_arrays
-        use = fitted[1][kept]
-        n = fitted[0][kept][use]
-        n = n * np.where(np.einsum("ij,ij->i", n, normals[use]) < 0, -1.0, 1.0)[:, None]
-        normals[use] = n
-        offsets[use] = np.einsum("ij,ij->i", n, centroids[use])
-        rms[use] = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", n, covs[use], n), 0.0))
+        use_fitted(lab, min_points, fitted[0], fitted[1], centroids, covs, normals, offsets, rms)
     polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     planes = planes_from_arrays(
         members, bounds, normals, offsets, centroids, eigvals, rms, polygons, vb

@@ -1,0 +1,47 @@
+"""use_fitted: the compiled line-mean normal substitution gives the numpy expressions' bits."""
+
+import numpy as np
+
+from perception.planes.scanline_planes import use_fitted
+
+
+def _numpy_reference(
+    lab, min_points, fitted_normals, use_label, centroids, covs, normals, offsets, rms
+):
+    num = len(use_label)
+    counts = np.bincount(lab[lab >= 0], minlength=num)
+    kept = np.flatnonzero(counts >= min_points)
+    use = use_label[kept]
+    n = fitted_normals[kept][use]
+    n = n * np.where(np.einsum("ij,ij->i", n, normals[use]) < 0, -1.0, 1.0)[:, None]
+    normals[use] = n
+    offsets[use] = np.einsum("ij,ij->i", n, centroids[use])
+    rms[use] = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", n, covs[use], n), 0.0))
+
+
+def test_use_fitted_matches_numpy_bits():
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        num = int(rng.integers(1, 40))
+        lab = rng.integers(-1, num, size=2000)
+        min_points = 40
+        kept = np.flatnonzero(np.bincount(lab[lab >= 0], minlength=num) >= min_points)
+        K = len(kept)
+        fitted_normals = rng.normal(size=(num, 3))
+        fitted_normals /= np.linalg.norm(fitted_normals, axis=1)[:, None]
+        use_label = rng.random(num) < 0.7
+        centroids = rng.normal(size=(K, 3)) * 3.0
+        A = rng.normal(size=(K, 3, 3)) * 0.01
+        covs = A @ A.transpose(0, 2, 1)
+        normals = rng.normal(size=(K, 3))
+        offsets = rng.normal(size=K)
+        rms = rng.random(K)
+        want = [normals.copy(), offsets.copy(), rms.copy()]
+        _numpy_reference(lab, min_points, fitted_normals, use_label, centroids, covs, *want)
+        use_fitted(
+            lab, min_points, fitted_normals, use_label, centroids, covs, normals, offsets, rms
+        )
+        # Bit-identical (tolerance 0): the kernel mirrors numpy's summation order.
+        np.testing.assert_array_equal(normals, want[0], err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(offsets, want[1], err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(rms, want[2], err_msg=f"trial {trial}")
