@@ -119,6 +119,10 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge)
     pairs = _distinct(codes[:nc])  # a * num + b, a < b, ascending
     root = np.arange(num)  # region each label has merged into
     mw = np.empty(10)
+    # Each region's plane normal, fitted when first needed and again after its moments
+    # change (the same fits as one per pair and round, far fewer).
+    normal = np.empty((num, 3))
+    fresh = np.zeros(num, np.bool_)
     while len(pairs) > 0:
         ratio = np.empty(len(pairs))
         for p in range(len(pairs)):
@@ -127,8 +131,13 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge)
                 mw[t] = R[a, t] + R[b, t]
             ratio[p] = np.sqrt(min_eigenvalue(mw)) / max(sigma[a], sigma[b])
             if cos_merge > -1.0:  # planes at an angle never merge
-                na, nb = plane_of(R[a]), plane_of(R[b])
-                if abs(na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2]) < cos_merge:
+                for k in (a, b):
+                    if not fresh[k]:
+                        nk = plane_of(R[k])
+                        normal[k, 0], normal[k, 1], normal[k, 2] = nk[0], nk[1], nk[2]
+                        fresh[k] = True
+                dot = normal[a, 0] * normal[b, 0] + normal[a, 1] * normal[b, 1]
+                if abs(dot + normal[a, 2] * normal[b, 2]) < cos_merge:
                     ratio[p] = np.inf
         done = np.zeros(num, np.bool_)
         into = np.arange(num)
@@ -142,6 +151,7 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge)
             done[a], done[b] = True, True
             for t in range(10):
                 R[a, t] += R[b, t]
+            fresh[a] = False
             sigma[a] = max(sigma[a], sigma[b])  # not the joint sigma: merges must not compound
             into[b] = a
             merged = True
