@@ -117,6 +117,7 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
         ends = [p for r in seen for p in (*r["f"], *r["b"])]
         radii = [math.dist(p, axis) for p in ends]
         radius = 0.5 * (min(radii) + max(radii))
+        in_seen = {id(r) for r in seen}  # identity, as ``r is q`` (the records are dicts)
         ragged = []
         if cfg.winder_ragged_back:
             # A back side from the outline turning unlike the run (a ragged far boundary):
@@ -126,7 +127,7 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
                 for r in rs
                 if not r.get("partial")
                 and r.get("back_riser") is None
-                and all(r is not q for q in seen)
+                and id(r) not in in_seen
                 and abs(r["line_f"][2] - r["line_f"][0] * axis[0] - r["line_f"][1] * axis[1])
                 <= cfg.winder_axis_tolerance  # the turned back edge keeps this distance
             ]
@@ -139,7 +140,7 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
             r["u"] = _unit(nx + bx, ny + by)
             r["ragged_back"] = True
         keep = [r for r in rs if r.get("partial") or r.get("ragged_back")]
-        for r in keep + [r for r in rs if any(r is q for q in seen)]:
+        for r in keep + [r for r in rs if id(r) in in_seen]:
             if r.get("partial"):
                 # Front out of view: the back edge turned back by the run's turn about the
                 # axis (the distance of a line from the axis is kept).
