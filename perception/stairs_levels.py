@@ -38,7 +38,7 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
     """
     if not horizontal:
         return [], None, None, None
-    horizontal = sorted(horizontal, key=lambda p: float(p.centroid[2]))
+    horizontal = sorted(horizontal, key=lambda p: p.centroid.item(2))
     singles = [Level([p]) for p in horizontal]
     groups: list[list[int]] = []
     for i, lv in enumerate(singles):
@@ -135,7 +135,7 @@ def floor_and_levels(horizontal: list[Plane], cfg: StairConfig, batch_limit: int
         floor, above = split_floor(levels, cfg)
         return floor, [levels[i] for i in above], None, None, None
     fh, tol = cfg.floor_height, cfg.level_tolerance
-    z = [float(p.centroid[2]) for p in horizontal]
+    z = [p.centroid.item(2) for p in horizontal]  # float(p.centroid[2]), without the scalar
     on_floor = [p for p, zz in zip(horizontal, z, strict=True) if abs(zz - fh) <= tol]
     floor = Level(on_floor) if on_floor else None
     top = floor.z + tol if on_floor else fh

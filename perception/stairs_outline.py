@@ -81,7 +81,7 @@ class Level:
             self._poly, self._planes = p.polygon[:, :2], None
             weight = len(p.inliers)
         else:
-            w = np.array([max(len(p.inliers), 1) for p in planes], float)
+            w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
             n = w @ np.array([p.normal for p in planes])
             normal = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
             point = (w @ np.array([p.centroid for p in planes]) / w.sum()).tolist()
