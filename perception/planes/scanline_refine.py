@@ -195,8 +195,9 @@ def core_moments(m, mf, label, num, src, dst, st, en, band, cos_apart, min_lines
     border = np.zeros(num_seg, np.bool_)
     band2 = band * band
     ne = len(src)
-    for e in range(2 * (ne + num_seg)):
-        f = e % (ne + num_seg)
+    tot = ne + num_seg
+    for e in range(2 * tot):
+        f = e if e < tot else e - tot  # not e % tot: an integer division per pair
         if f < ne:
             i, j = src[f], dst[f]
         else:  # pieces of one split scan line that touch
@@ -204,7 +205,7 @@ def core_moments(m, mf, label, num, src, dst, st, en, band, cos_apart, min_lines
             j = i + 1
             if j >= num_seg or en[i] != st[j]:
                 continue
-        if e >= ne + num_seg:  # the same pair the other way round
+        if e >= tot:  # the same pair the other way round
             i, j = j, i
         a, b = label[i], label[j]
         if a < 0 or b < 0 or a == b or border[i]:
