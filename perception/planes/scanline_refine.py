@@ -255,6 +255,7 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor, R, by_o
     num_seg = m.shape[0]
     best = np.full(num_seg, np.inf)
     new = label.copy()
+    tried = np.full(num_seg, -1, np.int64)  # region each line was last scored against
     ne = len(src)
     for c in range(2 * ne + num_seg):
         if c < ne:
@@ -264,8 +265,9 @@ def reassign(m, sigma, label, num, src, dst, grow_factor, offset_factor, R, by_o
         else:
             i = c - 2 * ne
             k = label[i]
-        if k < 0:
-            continue
+        if k < 0 or k == tried[i]:
+            continue  # (i, k) again: the same score, which best[i] already ruled on
+        tried[i] = k
         q, s = distance_sums(m, i, W[k])
         n = m[i, 0]
         lim = grow_factor * sigma[i]
