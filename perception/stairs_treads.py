@@ -121,8 +121,11 @@ def _walking_line(line_f, line_b, front, back):
     (fx, fy, cf), (bx, by, cb) = line_f[:3], line_b[:3]
     ux, uy = _unit(fx + bx, fy + by)
     dx, dy = -uy, ux
-    ts = [dx * x + dy * y for x, y in (*front, *back)]
-    mid = 0.5 * (min(ts) + max(ts))
+    (f0, f1), (b0, b1) = front, back
+    # The four ends' coordinates across the ascent, in this order (min / max as of a list).
+    t0, t1 = dx * f0[0] + dy * f0[1], dx * f1[0] + dy * f1[1]
+    t2, t3 = dx * b0[0] + dy * b0[1], dx * b1[0] + dy * b1[1]
+    mid = 0.5 * (min(t0, t1, t2, t3) + max(t0, t1, t2, t3))
     return _point_on_line(fx, fy, cf, dx, dy, mid), _point_on_line(bx, by, cb, dx, dy, mid)
 
 
@@ -138,7 +141,14 @@ def _point_on_line(nx, ny, c, dx, dy, t):
 
 
 def tread_record(
-    k: int, chain: list[Level], front: list, line_f, line_b, cfg: StairConfig, front_seg=None
+    k: int,
+    chain: list[Level],
+    front: list,
+    line_f,
+    line_b,
+    cfg: StairConfig,
+    front_seg=None,
+    back_seg=None,
 ) -> dict:
     """The record of tread ``k``: its edges bounded by the outline, depth, ascent, width.
 
@@ -149,13 +159,16 @@ def tread_record(
         line_f, line_b: Front and back edge lines ``(nx, ny, c)``, normals along the ascent.
         cfg: Thresholds.
         front_seg: :func:`perception.stairs_edges.edge_segment` of ``line_f``, if known.
+        back_seg: The same of ``line_b`` (with the back riser), if known.
     """
     lv = chain[k]
     back_riser = front[k + 1] if k + 1 < len(chain) else None
     if front_seg is None:
         front_seg = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
     f0, f1, far = front_seg
-    b0, b1, _ = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
+    if back_seg is None:
+        back_seg = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
+    b0, b1 = back_seg[:2]
     m_f = ((f0[0] + f1[0]) / 2, (f0[1] + f1[1]) / 2)
     ux, uy = _unit(line_f[0] + line_b[0], line_f[1] + line_b[1])
     if cfg.walking_line == "extents":
@@ -225,7 +238,12 @@ def complete_partial_fronts(
         (b0, b1) = r["b"]
         px, py = (b0[0] + b1[0]) / 2 - depth * ux, (b0[1] + b1[1]) / 2 - depth * uy
         line_f = (fx, fy, fx * px + fy * py)
-        r.update(tread_record(r["k"], chain, front, line_f, r["line_b"], cfg), partial=True)
+        # Same back line and riser: the back edge segment is the record's own.
+        back_seg = r["b"]
+        r.update(
+            tread_record(r["k"], chain, front, line_f, r["line_b"], cfg, back_seg=back_seg),
+            partial=True,
+        )
     return drop
 
 
