@@ -178,25 +178,25 @@ def tread_record(
     else:
         p_f, p_b = m_f, ((b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2)
     front_width = math.dist(f0, f1)
-    return dict(
-        k=k,
-        level=lv,
-        line_f=line_f,
-        line_b=line_b,
-        f=(f0, f1),
-        b=(b0, b1),
-        m_f=m_f,
-        p_f=p_f,
-        u=(ux, uy),
-        n_f=line_f[:2],
-        depth=(p_b[0] - p_f[0]) * ux + (p_b[1] - p_f[1]) * uy,
-        far=far,
-        width=max(front_width, math.dist(b0, b1)),
-        front_width=front_width,
-        risers=int(front[k] is not None) + int(back_riser is not None),
-        riser=front[k],
-        back_riser=back_riser,
-    )
+    return {  # a literal: cheaper than dict(...) keywords
+        "k": k,
+        "level": lv,
+        "line_f": line_f,
+        "line_b": line_b,
+        "f": (f0, f1),
+        "b": (b0, b1),
+        "m_f": m_f,
+        "p_f": p_f,
+        "u": (ux, uy),
+        "n_f": line_f[:2],
+        "depth": (p_b[0] - p_f[0]) * ux + (p_b[1] - p_f[1]) * uy,
+        "far": far,
+        "width": max(front_width, math.dist(b0, b1)),
+        "front_width": front_width,
+        "risers": int(front[k] is not None) + int(back_riser is not None),
+        "riser": front[k],
+        "back_riser": back_riser,
+    }
 
 
 def complete_partial_fronts(
