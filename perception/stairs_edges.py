@@ -100,7 +100,7 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
     # compiled hypot is the C library's, which may differ in the last bit).
     px, py = [], []
     for k in keep.tolist():
-        nx, ny = float(vertical[k].normal[0]), float(vertical[k].normal[1])
+        nx, ny = vertical[k].normal.tolist()[:2]  # as float(normal[i]), without the scalars
         h = math.hypot(nx, ny)
         px.append(-ny / h)
         py.append(nx / h)
