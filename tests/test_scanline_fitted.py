@@ -45,3 +45,25 @@ def test_use_fitted_matches_numpy_bits():
         np.testing.assert_array_equal(normals, want[0], err_msg=f"trial {trial}")
         np.testing.assert_array_equal(offsets, want[1], err_msg=f"trial {trial}")
         np.testing.assert_array_equal(rms, want[2], err_msg=f"trial {trial}")
+
+
+def test_extract_lines_and_means_gives_line_moments_bits():
+    from perception.planes.scanline_denoise import line_moments
+    from perception.planes.scanline_lines import (
+        extract_lines,
+        extract_lines_and_means,
+        valid_centred,
+    )
+    from perception.synthetic import nodding_lidar_scan, straight_stairs
+
+    cloud = nodding_lidar_scan(straight_stairs(), noise_sigma=0.01, rng=np.random.default_rng(0))
+    _, row, _, x, y, z, _ = valid_centred(np.ascontiguousarray(cloud.points), cloud.shape[1])
+    args = (x, y, z, row, 0.05, 15, 5.0, 5, 0.05, 1e-4, 64)
+    st, en, m, sigma, mf = extract_lines_and_means(*args, True)
+    assert len(st) > 100
+    # Bit-identical (tolerance 0): the same eigen-decomposition as line_moments makes.
+    np.testing.assert_array_equal(mf, line_moments(m))
+    st2, en2, m2, sigma2 = extract_lines(*args)
+    for a, b in ((st, st2), (en, en2), (m, m2), (sigma, sigma2)):
+        np.testing.assert_array_equal(a, b)
+    assert extract_lines_and_means(*args, False)[4].shape == (0, 10)

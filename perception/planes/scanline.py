@@ -69,8 +69,8 @@ import numpy as np
 from models.errors import ConfigError, PointCloudError
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
-from perception.planes.scanline_denoise import line_moments, region_normals
-from perception.planes.scanline_lines import extract_lines, valid_centred
+from perception.planes.scanline_denoise import region_normals
+from perception.planes.scanline_lines import extract_lines_and_means, valid_centred
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import core_moments, merge, reassign, refine_points
 from perception.planes.scanline_regions import grow, neighbours, seeds
@@ -230,7 +230,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
 
     if len(idx) < 3:
         return empty()
-    st, en, m, sigma = extract_lines(
+    st, en, m, sigma, m_line = extract_lines_and_means(
         x,
         y,
         z,
@@ -242,6 +242,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.min_line_length,
         cfg.sigma_floor,
         cfg.max_split_rounds,
+        cfg.line_mean_fits,
     )
     t1 = time.perf_counter()
     if len(st) == 0:
@@ -266,7 +267,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     )
     cos_apart = math.cos(math.radians(cfg.core_angle_deg))
     by_offset = cfg.reassign_by == "offset"
-    mf = line_moments(m) if cfg.line_mean_fits else m  # moments of the plane fits
+    mf = m_line if cfg.line_mean_fits else m  # moments of the plane fits (line_moments(m))
     for _ in range(cfg.reassign_passes):
         R = core_moments(
             m, mf, label, num, src, dst, st, en, cfg.core_band, cos_apart, cfg.core_min_lines

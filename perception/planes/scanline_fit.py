@@ -182,6 +182,13 @@ def line_of(m):
     a, b, c, d, e, f, mx, my, mz = covariance(m)
     lam2 = largest_eigenvalue(a, b, c, d, e, f)
     dx, dy, dz = eigenvector(a, b, c, d, e, f, lam2)
+    return line_frame(a, b, c, d, e, f, mx, my, mz, dx, dy, dz)
+
+
+@njit(cache=True, error_model="numpy")
+def line_frame(a, b, c, d, e, f, mx, my, mz, dx, dy, dz):
+    """:func:`line_of` from the covariance ``(a, ..., f)`` [m^2], mean [m] and unit
+    direction of a moment vector (for callers that also need the largest eigenvalue)."""
     # Orthonormal basis (u, v) of the plane orthogonal to the direction.
     if abs(dx) <= abs(dy) and abs(dx) <= abs(dz):
         ux, uy, uz = 0.0, -dz, dy

@@ -31,7 +31,13 @@ import math
 
 import numpy as np
 
-from perception.planes.scanline_fit import line_of, njit
+from perception.planes.scanline_fit import (
+    covariance,
+    eigenvector,
+    largest_eigenvalue,
+    line_frame,
+    njit,
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -237,21 +243,67 @@ def extract_lines(
 ):
     """Scan lines -> kept line segments (see the module docstring).
 
+    The first four results of :func:`extract_lines_and_means` (the same arguments).
+
+    Returns:
+        (st, en, m, sigma).
+    """
+    st, en, m, sigma, _ = extract_lines_and_means(
+        x,
+        y,
+        z,
+        row,
+        gap_distance,
+        run_length,
+        split_factor,
+        min_line_points,
+        min_line_length,
+        sigma_floor,
+        max_split_rounds,
+        False,
+    )
+    return st, en, m, sigma
+
+
+@njit(cache=True, error_model="numpy")
+def extract_lines_and_means(
+    x,
+    y,
+    z,
+    row,
+    gap_distance,
+    run_length,
+    split_factor,
+    min_line_points,
+    min_line_length,
+    sigma_floor,
+    max_split_rounds,
+    line_mean,
+):
+    """Scan lines -> kept line segments (see the module docstring).
+
     Args:
         x, y, z: Valid points in row-major order [m].
         row: Image row of each point.
         gap_distance, run_length, split_factor, min_line_points, min_line_length,
         sigma_floor, max_split_rounds: The :class:`ScanlineConfig` fields of these names.
 
+        line_mean: Also return the line-mean moments (``line_mean_fits``).
+
     Returns:
-        (st, en, m, sigma): segments as point ranges ``[st, en)`` (ascending, disjoint),
-        their moment vectors (S, 10) and line sigmas ``max(sqrt(lam0 + lam1), sigma_floor)``
-        [m]. Recursion depth (rounds of splitting) is bounded by ``max_split_rounds``.
+        (st, en, m, sigma, mf): segments as point ranges ``[st, en)`` (ascending, disjoint),
+        their moment vectors (S, 10), line sigmas ``max(sqrt(lam0 + lam1), sigma_floor)``
+        [m] and, with ``line_mean``, the moments of their points moved onto their fitted
+        lines (S, 10), exactly
+        :func:`perception.planes.scanline_denoise.line_moments` of ``m`` from the
+        eigen-decomposition the split test already made (else (0, 10)). Recursion depth
+        (rounds of splitting) is bounded by ``max_split_rounds``.
     """
     num = len(x)
     cap = num // min_line_points + 1
     st_out, en_out = np.empty(cap, np.int64), np.empty(cap, np.int64)
     m_out, sig_out = np.empty((cap, 10)), np.empty(cap)
+    mf_out = np.empty((cap if line_mean else 0, 10))
     stack = np.empty((num + 1, 3), np.int64)
     mw = np.empty(10)
     # Prefix sums over the current group (local index t): pm[t] moments of its points
@@ -299,7 +351,13 @@ def extract_lines(
             dyy = pd[le - 1, 3] - pd[ls + 1, 3]
             dyz = pd[le - 1, 4] - pd[ls + 1, 4]
             dzz = pd[le - 1, 5] - pd[ls + 1, 5]
-            mx, my, mz, ux, uy, uz, ex, ey, ez, sig = line_of(mw)
+            # line_of(mw), keeping its largest eigenvalue for the line-mean moments.
+            ca, cb, cc, cd, ce, cf, mx, my, mz = covariance(mw)
+            lam2 = largest_eigenvalue(ca, cb, cc, cd, ce, cf)
+            ux, uy, uz = eigenvector(ca, cb, cc, cd, ce, cf, lam2)
+            mx, my, mz, ux, uy, uz, ex, ey, ez, sig = line_frame(
+                ca, cb, cc, cd, ce, cf, mx, my, mz, ux, uy, uz
+            )
             sigma = max(sig, sigma_floor)
             along_dd = (
                 ux * (ux * dxx + uy * dxy + uz * dxz)
@@ -328,6 +386,16 @@ def extract_lines(
             if not split or depth >= max_split_rounds - 1:
                 st_out[out], en_out[out], sig_out[out] = s, e, sigma
                 m_out[out, :] = mw
+                if line_mean:  # as line_moments: n (mu mu^T + lam2 d d^T)
+                    nf = mw[0]
+                    mf_out[out, 0], mf_out[out, 1] = nf, mw[1]
+                    mf_out[out, 2], mf_out[out, 3] = mw[2], mw[3]
+                    mf_out[out, 4] = nf * (mx * mx + lam2 * ux * ux)
+                    mf_out[out, 5] = nf * (mx * my + lam2 * ux * uy)
+                    mf_out[out, 6] = nf * (mx * mz + lam2 * ux * uz)
+                    mf_out[out, 7] = nf * (my * my + lam2 * uy * uy)
+                    mf_out[out, 8] = nf * (my * mz + lam2 * uy * uz)
+                    mf_out[out, 9] = nf * (mz * mz + lam2 * uz * uz)
                 out += 1
                 continue
             # Split at the point farthest from the chord (first to last point).
@@ -344,4 +412,5 @@ def extract_lines(
             stack[top, 0], stack[top, 1], stack[top, 2] = k + 1, e, depth + 1
             stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2] = s, k + 1, depth + 1
             top += 2
-    return st_out[:out].copy(), en_out[:out].copy(), m_out[:out].copy(), sig_out[:out].copy()
+    mf = mf_out[:out].copy() if line_mean else mf_out
+    return st_out[:out].copy(), en_out[:out].copy(), m_out[:out].copy(), sig_out[:out].copy(), mf
