@@ -197,7 +197,7 @@ def hull_line(
         return None
     h = math.hypot(nx, ny)  # Python's hypot (the compiled one is the C library's)
     nx, ny = nx / h, ny / h
-    c = max(nx * x + ny * y for x, y in lv.poly_list())
+    c = max([nx * x + ny * y for x, y in lv.poly_list()])  # a list: faster than a generator
     return nx, ny, c, total
 
 

@@ -47,7 +47,7 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
         else:
             groups.append([i])
     multi = [i for g in groups if len(g) > 1 for i in g]
-    batched = sum(len(lv.poly) for lv in singles) <= batch_limit
+    batched = sum([len(lv.poly) for lv in singles]) <= batch_limit
     if batched:
         batch = prepare_outlines(singles)  # its concatenated outlines serve the gaps
         G, narrow, longest = gaps_and_extents(singles, batch)

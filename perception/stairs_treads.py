@@ -92,7 +92,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 reliable = False
                 c, s_ = math.cos(last_turn), math.sin(last_turn)
                 bx, by = c * line_f[0] - s_ * line_f[1], s_ * line_f[0] + c * line_f[1]
-                line_b = (bx, by, max(bx * x + by * y for x, y in lv.poly_list()))
+                line_b = (bx, by, max([bx * x + by * y for x, y in lv.poly_list()]))
         if reliable:
             last_turn = math.atan2(
                 line_f[0] * line_b[1] - line_f[1] * line_b[0],
