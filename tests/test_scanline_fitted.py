@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from perception.planes.scanline_planes import use_fitted
+from perception.planes.scanline_planes import plane_arrays, use_fitted
 
 
 def _numpy_reference(
@@ -23,23 +23,35 @@ def test_use_fitted_matches_numpy_bits():
     rng = np.random.default_rng(0)
     for trial in range(20):
         num = int(rng.integers(1, 40))
-        lab = rng.integers(-1, num, size=2000)
+        npts = 2000
+        idx = np.sort(rng.choice(3 * npts, npts, replace=False))  # valid points' cloud index
+        points = rng.normal(size=(3 * npts, 3)) * 3.0
+        lab = rng.integers(-1, num, size=npts)
         min_points = 40
-        kept = np.flatnonzero(np.bincount(lab[lab >= 0], minlength=num) >= min_points)
-        K = len(kept)
+        members, bounds, centroids, covs, *_ = plane_arrays(
+            points, np.zeros((0, 3)), idx, lab, num, min_points
+        )
+        K = len(centroids)
         fitted_normals = rng.normal(size=(num, 3))
         fitted_normals /= np.linalg.norm(fitted_normals, axis=1)[:, None]
         use_label = rng.random(num) < 0.7
-        centroids = rng.normal(size=(K, 3)) * 3.0
-        A = rng.normal(size=(K, 3, 3)) * 0.01
-        covs = A @ A.transpose(0, 2, 1)
         normals = rng.normal(size=(K, 3))
         offsets = rng.normal(size=K)
         rms = rng.random(K)
         want = [normals.copy(), offsets.copy(), rms.copy()]
         _numpy_reference(lab, min_points, fitted_normals, use_label, centroids, covs, *want)
         use_fitted(
-            lab, min_points, fitted_normals, use_label, centroids, covs, normals, offsets, rms
+            lab,
+            idx,
+            members,
+            bounds,
+            fitted_normals,
+            use_label,
+            centroids,
+            covs,
+            normals,
+            offsets,
+            rms,
         )
         # Bit-identical (tolerance 0): the kernel mirrors numpy's summation order.
         np.testing.assert_array_equal(normals, want[0], err_msg=f"trial {trial}")

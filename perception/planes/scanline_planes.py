@@ -158,7 +158,9 @@ def orient(centroids, eigvecs, views, towards_views):
 
 
 @njit(cache=True, error_model="numpy")
-def use_fitted(lab, min_points, fitted_normals, use, centroids, covs, normals, offsets, rms):
+def use_fitted(
+    lab, idx, members, bounds, fitted_normals, use, centroids, covs, normals, offsets, rms
+):
     """Replace, in place, the normal, offset [m] and rms [m] of each kept plane whose label
     has ``use``: the fitted normal turned like the inliers' fit, the offset through the
     inliers' centroid, the rms about that plane (``sqrt(n^T C n)``); one compiled loop, the
@@ -166,20 +168,15 @@ def use_fitted(lab, min_points, fitted_normals, use, centroids, covs, normals, o
 
     Args:
         lab: Label per valid point (-1: none), 0..num-1 with ``num = len(use)``.
-        min_points: Labels with fewer points were dropped (as :func:`plane_arrays`).
+        idx: Cloud index of each valid point (ascending).
+        members, bounds: The kept planes' inliers from :func:`plane_arrays` (a plane's
+            label is that of its first inlier, found by binary search in ``idx``).
         fitted_normals, use: Per label (num, 3) unit normals and (num,) bool.
         centroids, covs: Per kept plane (K, 3) [m] and (K, 3, 3) [m^2].
         normals, offsets, rms: Per kept plane, updated in place.
     """
-    num = len(use)
-    count = np.zeros(num, np.int64)
-    for k in lab:
-        if k >= 0:
-            count[k] += 1
-    K = 0
-    for k in range(num):
-        if count[k] < min_points:
-            continue
+    for K in range(len(bounds) - 1):
+        k = lab[np.searchsorted(idx, members[bounds[K]])]
         if use[k]:
             nx, ny, nz = fitted_normals[k, 0], fitted_normals[k, 1], fitted_normals[k, 2]
             # numpy's einsum("ij,ij->i") sums three products as (p0 + p2) + p1 (two SIMD
@@ -196,7 +193,6 @@ def use_fitted(lab, min_points, fitted_normals, use, centroids, covs, normals, o
                 for j in range(3):
                     q += n[i] * covs[K, i, j] * n[j]
             rms[K] = np.sqrt(max(q, 0.0))
-        K += 1
 
 
 def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
@@ -230,7 +226,9 @@ def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0])
     if fitted is not None:
-        use_fitted(lab, min_points, fitted[0], fitted[1], centroids, covs, normals, offsets, rms)
+        use_fitted(
+            lab, idx, members, bounds, fitted[0], fitted[1], centroids, covs, normals, offsets, rms
+        )
     polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
     planes = planes_from_arrays(
         members, bounds, normals, offsets, centroids, eigvals, rms, polygons, vb
