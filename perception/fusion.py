@@ -68,7 +68,7 @@ def consistent(old: Tread, new: Tread, config: FusionConfig | None = None) -> bo
         or new.is_landing
         or (
             abs(new.depth - old.depth) <= cfg.size_tolerance
-            and abs(new.width - old.width) <= cfg.size_tolerance
+            and abs(new.observed_width - old.observed_width) <= cfg.size_tolerance
         )
     ):
         return True
@@ -150,7 +150,7 @@ def fuse(
                 not t.is_landing
                 and (
                     _area(t.polygon[:, :2]) < cfg.partial_area_fraction * _area(o.polygon[:, :2])
-                    or t.width < o.width - cfg.size_tolerance
+                    or t.observed_width < o.observed_width - cfg.size_tolerance
                 )
                 and containment(t, o) >= cfg.min_containment
             )

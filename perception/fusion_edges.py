@@ -66,8 +66,16 @@ def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bo
         if any(len(t.polygon) != 4 or t.is_landing for t in (prev, nxt)) or cur.is_landing:
             continue
         four = len(cur.polygon) == 4
-        narrow = four and cur.width < min(prev.width, nxt.width) - cfg.size_tolerance
-        wide = four and cur.width > max(prev.width, nxt.width) + cfg.size_tolerance
+        narrow = (
+            four
+            and cur.observed_width
+            < min(prev.observed_width, nxt.observed_width) - cfg.size_tolerance
+        )
+        wide = (
+            four
+            and cur.observed_width
+            > max(prev.observed_width, nxt.observed_width) + cfg.size_tolerance
+        )
         # Irregular depth (a merged or cut outline) between two regular neighbours, each
         # one rise away (no step missing in between).
         irregular = (

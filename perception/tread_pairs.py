@@ -59,7 +59,7 @@ def across_allowance(lower: Tread, upper: Tread, tolerance: float) -> float:
     """Largest ``|across|`` of :func:`pair_offsets` that fits: ``tolerance`` plus half the
     pair's width difference (a partial view's centre is off the walking line by up to
     half the width it misses) [m]."""
-    return tolerance + abs(lower.width - upper.width) / 2
+    return tolerance + abs(lower.observed_width - upper.observed_width) / 2
 
 
 def centre_fits(lower: Tread, upper: Tread, going: float, tolerance: float) -> bool:

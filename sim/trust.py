@@ -114,7 +114,8 @@ def neighbour_problems(
 def distrust(model: StairModel, k: int, config: MissionConfig) -> str:
     """Why tread ``k`` of the fused model is not safe to plan onto, or '' (ours).
 
-    In order: fused confidence below ``min_tread_confidence``; width or depth off the
+    In order: fused confidence below ``min_tread_confidence``; width (the seen one,
+    :attr:`models.geometry.Tread.observed_width`, not a flight-width prior) or depth off the
     medians over the model's other treads by more than ``width_tolerance`` [m] or
     ``depth_tolerance`` (fraction; needs two other treads); then position consistency
     (needs three surfaces): the rise above the surface below (the floor for tread 0), or
@@ -137,10 +138,10 @@ def distrust(model: StairModel, k: int, config: MissionConfig) -> str:
         return f"confidence {t.confidence:.2f} < {config.min_tread_confidence:.2f}"
     others = [o for i, o in enumerate(model.treads) if i != k]
     if len(others) >= 2:
-        width = float(np.median([o.width for o in others]))
+        width = float(np.median([o.observed_width for o in others]))
         depth = float(np.median([o.depth for o in others]))
-        if config.width_tolerance > 0 and abs(t.width - width) > config.width_tolerance:
-            return f"width {t.width:.3f} m, the others' median {width:.3f} m"
+        if config.width_tolerance > 0 and abs(t.observed_width - width) > config.width_tolerance:
+            return f"width {t.observed_width:.3f} m, the others' median {width:.3f} m"
         if config.depth_tolerance > 0 and abs(t.depth - depth) > config.depth_tolerance * depth:
             return f"depth {t.depth:.3f} m, the others' median {depth:.3f} m"
     if len(model.surfaces) < 3:
@@ -177,9 +178,11 @@ def _safe_side(model: StairModel, k: int, config: MissionConfig) -> bool:
     lax = dataclasses.replace(config, min_tread_confidence=0.0, width_tolerance=0.0)
     if distrust(model, k, lax):
         return False
-    others = [o.width for i, o in enumerate(model.treads) if i != k]
+    others = [o.observed_width for i, o in enumerate(model.treads) if i != k]
     tol = config.width_tolerance
-    return not (others and tol > 0 and model.treads[k].width > float(np.median(others)) + tol)
+    return not (
+        others and tol > 0 and model.treads[k].observed_width > float(np.median(others)) + tol
+    )
 
 
 def vouched_by_neighbours(model: StairModel, k: int, config: MissionConfig) -> bool:

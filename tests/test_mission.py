@@ -358,3 +358,15 @@ def test_next_target_choice_names_the_untrusted_tread():
     vouched = next_target(low, 0, cfg, {}, messages.append)
     assert (vouched.target, vouched.untrusted) == (2, None)
     assert "fits both neighbours" in messages[0]
+
+
+def test_cut_tread_with_the_flight_width_prior_is_judged_by_its_seen_width():
+    """Issue #5 (review): a tread 12 cm narrower in view (its centre 10 cm off the walking
+    line) whose width the stair model set to the flight's (``width_seen`` 0.78 m) is judged
+    as the partial view it is: distrusted by its seen width and vouched for by its
+    neighbours, as without the prior (before, the prior's 0.9 m left no across allowance
+    and the tread counted as displaced)."""
+    cfg = MissionConfig()
+    prior = _moved(_flight(), 2, across=0.10, width_seen=0.78)
+    assert distrust(prior, 2, cfg).startswith("width 0.780 m")
+    assert vouched_by_neighbours(prior, 2, cfg)
