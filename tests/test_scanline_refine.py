@@ -129,6 +129,7 @@ def test_reassign_by_offset_gives_a_crease_line_to_the_plane_its_mean_lies_on():
         ("core_band", -0.01),
         ("core_min_lines", 1),
         ("reassign_passes", 0),
+        ("line_mean_fits", "no"),
     ],
 )
 def test_new_thresholds_are_validated(field, value):

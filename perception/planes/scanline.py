@@ -114,7 +114,8 @@ class ScanlineConfig:
     """Planes whose normals are more than this apart [deg] never merge, whatever their joint
     sigma (ours; the merge angle of two-point sampling, Oßwald et al. 2011 Sec. V-B: 11 deg;
     with the lidar's 8 mm sigma floor, small faces of neighbouring boxes at 50-65 deg passed
-    the sigma test); 180 = no angle test."""
+    the sigma test); 90 or more = no angle test (the test compares ``|cos|`` of the
+    normals' angle)."""
     trim_factor: float = 3.0
     """Trim points farther than this many plane sigmas (floored) from their plane; border
     points within it join the plane (ours)."""
@@ -170,6 +171,8 @@ class ScanlineConfig:
                 raise ConfigError(f"scanline.{f.name}", value, "a number > 0")
             if f.name in ("min_line_length", "core_band") and not value >= 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a length >= 0 m")
+        if not isinstance(self.line_mean_fits, bool):
+            raise ConfigError("scanline.line_mean_fits", self.line_mean_fits, "true or false")
         if self.reassign_by not in ("offset", "rms"):
             raise ConfigError("scanline.reassign_by", self.reassign_by, "'offset' or 'rms'")
         if not 0 < self.merge_angle_deg <= 180:
