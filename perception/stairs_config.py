@@ -76,7 +76,9 @@ class StairConfig:
     a spiral's winders (ours; :mod:`perception.stairs_winders`). False: it keeps its own
     walking line and back side. Off by default: with the refined scan-line planes it made
     the seed-4 mission stop on tread 6 (tread 7 measured 0.950 m wide three scans in a
-    row; ``stairclimb climb --no-video --seed 4``, top in 5 scans with it off)."""
+    row; ``stairclimb climb --no-video --seed 4``, top in 5 scans with it off). Acts only
+    with the ``extents`` walking line (the lidar's), and moves the back edge line, depth and
+    yaw but not the outline's back corners (they stay on the ragged side)."""
     winder_axis_tolerance: float = 0.10
     """A winder's edge lines must pass this close to its run's axis to take the run's
     walking line [m]."""
@@ -113,7 +115,8 @@ class StairConfig:
     partial_back_from_outline: bool = True
     """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
     edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's
-    front edge (the step above bounds it; its riser unseen): stereo two-point bench frames,
+    front edge and within ``edge_merge_deg`` of parallel to it (the step above bounds it; its
+    riser unseen; the landing does not count): stereo two-point bench frames,
     the lowest tread in view had its front cut by the view, depth 21 cm short (ours)."""
     flight_width_prior: bool = True
     """Model prior (ours; a flight has one width, as every real straight or spiral flight):

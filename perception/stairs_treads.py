@@ -16,6 +16,10 @@ depth is then not measured: :func:`perception.stairs_winders.pool_walking_line` 
 out of a run's axis and radii, and puts its front edge at the run's turn about the axis.
 With no tread bounded by two risers in view, such a tread shallower than
 ``partial_min_depth`` (0.15 m, ours: less than a G1 sole) is dropped: its depth is unknown.
+With ``StairConfig.partial_back_from_outline`` (on) the same rules apply to a tread whose
+back edge comes from its outline but lies on the next tread's front edge (within
+``edge_merge_deg`` of parallel and ``shared_edge_max_gap`` apart: the step above bounds it,
+its riser unseen); the landing does not count as such a next tread.
 
 Conventions: world z up; edge lines are ``n . q = c`` in xy, unit ``n`` along the ascent [m].
 """
@@ -267,7 +271,9 @@ def flight_width(steps: list[dict], cfg: StairConfig) -> None:
     A flight has one width: the median width of its treads not completed from a partial
     view (:func:`complete_partial_fronts`), when there are at least
     ``flight_width_min_treads`` (2) of them (most treads of a scan show both ends; a cut
-    tread is narrower, never wider). A tread narrower than that by more than
+    tread is narrower, but an outline merged with other points can be wider, hence the
+    median; with two treads it is their mean, so one cut tread of two pulls it down). A
+    tread narrower than that by more than
     ``flight_width_tolerance`` (3 cm) has an end out of view: its width becomes the
     flight's and ``width_seen`` keeps what it showed. Nothing else moves (the outline and
     the walking line stay the observed ones). Bench frames of seed 0, single scans, width

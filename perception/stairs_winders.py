@@ -18,7 +18,9 @@ between its edge lines where they cross that circle, its centre the chord's midp
 A winder whose edges pass farther than ``winder_axis_tolerance`` (10 cm, ours) from the
 axis, or whose turn differs from the run's median turn by more than
 ``winder_turn_tolerance_deg`` (5 deg, ours: a back side from a ragged outline), keeps its
-own walking line and takes no part in the axis and radii.
+own walking line and takes no part in the axis and radii (unless
+``StairConfig.winder_ragged_back``, off by default, turns its front edge about the axis
+for its back edge line).
 
 Conventions: world z up; edge lines are ``n . q = c`` in xy, unit ``n`` along the ascent.
 """
