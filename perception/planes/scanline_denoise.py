@@ -34,6 +34,7 @@ from perception.planes.scanline_fit import (
     njit,
     plane_of,
 )
+from perception.planes.scanline_refine import region_moments
 
 
 @njit(cache=True, error_model="numpy")
@@ -67,12 +68,7 @@ def line_moments(m):
 def region_normals(md, label, num):
     """Unit normals (num, 3) of the regions' line-mean planes (sign arbitrary), and whether
     each is determined (a region of one line direction has no unique plane: False)."""
-    R = np.zeros((num, 10))
-    for i in range(md.shape[0]):
-        k = label[i]
-        if k >= 0:
-            for t in range(10):
-                R[k, t] += md[i, t]
+    R = region_moments(md, label, num)
     normals = np.zeros((num, 3))
     ok = np.zeros(num, np.bool_)
     for k in range(num):

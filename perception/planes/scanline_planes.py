@@ -265,30 +265,21 @@ def planes_from_arrays(
     ``eigvals``)."""
     b, v, off, r = bounds.tolist(), vb.tolist(), offsets.tolist(), rms.tolist()
     rows = zip(list(normals), list(centroids), list(eigvals), strict=True)
-    if not _FAST_PLANES:
-        return [
-            Plane(
-                normal=n,
-                offset=off[k],
-                inliers=members[b[k] : b[k + 1]],
-                centroid=c,
-                eigenvalues=e,
-                rms=r[k],
-                polygon=polygons[v[k] : v[k + 1]],
-            )
-            for k, (n, c, e) in enumerate(rows)
-        ]
     planes = []
     for k, (n, c, e) in enumerate(rows):
-        plane = object.__new__(Plane)
-        plane.__dict__.update(
-            normal=n,
-            offset=off[k],
-            inliers=members[b[k] : b[k + 1]],
-            centroid=c,
-            eigenvalues=e,
-            rms=r[k],
-            polygon=polygons[v[k] : v[k + 1]],
-        )
+        fields = {
+            "normal": n,
+            "offset": off[k],
+            "inliers": members[b[k] : b[k + 1]],
+            "centroid": c,
+            "eigenvalues": e,
+            "rms": r[k],
+            "polygon": polygons[v[k] : v[k + 1]],
+        }
+        if _FAST_PLANES:  # what the frozen __init__ does, without its per-field setattr
+            plane = object.__new__(Plane)
+            plane.__dict__.update(fields)
+        else:
+            plane = Plane(**fields)
         planes.append(plane)
     return planes
