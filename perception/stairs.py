@@ -137,14 +137,17 @@ def reconstruct(
     sin_v = math.sin(math.radians(cfg.vertical_max_tilt_deg))
     horizontal, vertical = [], []
     max_rms = cfg.max_plane_rms
-    for p in planes:
-        if len(p.polygon) < 3 or p.rms > max_rms:
-            continue
+    for p in planes:  # the tilt first: most planes are neither (each test is pure)
         nz = abs(p.normal.item(2))
         if nz >= cos_h:
-            horizontal.append(p)
+            kind = horizontal
         elif nz <= sin_v:
-            vertical.append(p)
+            kind = vertical
+        else:
+            continue
+        if len(p.polygon) < 3 or p.rms > max_rms:
+            continue
+        kind.append(p)
 
     if not horizontal:
         raise PerceptionError(f"no horizontal plane among {len(planes)} planes")
