@@ -227,18 +227,25 @@ def reconstruct(
         p_f = m_f if landing else r["p_f"]  # where the walking line crosses the front edge
         c_xy = (p_f[0] + ux * depth / 2, p_f[1] + uy * depth / 2)
         conf = cfg.confidence_no_riser + cfg.confidence_per_riser * (r["risers"] + landing)
-        # A partly seen tread's plane is fitted to a strip: its tilt is not extrapolated
-        # over the completed outline (its points' mean height is kept, flat).
-        z_of = (lambda q, z=lv.z: z) if r.get("partial") else lv.z_xy
+        if r.get("partial"):
+            # A partly seen tread's plane is fitted to a strip: its tilt is not extrapolated
+            # over the completed outline (its points' mean height is kept, flat).
+            z = lv.z
+            center = np.array([c_xy[0], c_xy[1], z])
+            polygon = np.array([(x, y, z) for x, y in outline])
+        else:  # heights on the level's plane, as Level.z_xy (inlined: the same operations)
+            (n0, n1, n2), off = lv.normal, lv.offset
+            center = np.array([c_xy[0], c_xy[1], (off - n0 * c_xy[0] - n1 * c_xy[1]) / n2])
+            polygon = np.array([(x, y, (off - n0 * x - n1 * y) / n2) for x, y in outline])
         treads.append(
             Tread(
                 index=k,
-                center=np.array([c_xy[0], c_xy[1], z_of(c_xy)]),
+                center=center,
                 yaw=math.atan2(uy, ux),
                 rise=float(r["rise"]),
                 depth=float(depth),
                 width=float(width),
-                polygon=np.array([(x, y, z_of((x, y))) for x, y in outline]),
+                polygon=polygon,
                 is_landing=landing,
                 confidence=float(min(conf, 1.0)),
                 width_seen=None if landing else r.get("width_seen"),
