@@ -76,24 +76,24 @@ class Level:
     def __init__(self, planes: list[Plane]):
         if len(planes) == 1:
             p = planes[0]
-            normal = p.normal.tolist()
-            point = p.centroid.tolist()
+            nx, ny, nz = p.normal.tolist()
+            px, py, pz = p.centroid.tolist()
             self._poly, self._planes = p.polygon[:, :2], None
-            weight = len(p.inliers)
+            self.weight = len(p.inliers)
         else:
             w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
             n = w @ np.array([p.normal for p in planes])
-            normal = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
-            point = (w @ np.array([p.centroid for p in planes]) / w.sum()).tolist()
+            nx, ny, nz = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
+            w_sum = np.add.reduce(w)  # what w.sum() reduces with, taken once
+            px, py, pz = (w @ np.array([p.centroid for p in planes]) / w_sum).tolist()
             self._poly, self._planes = None, planes
-            weight = int(w.sum())
-        if normal[2] < 0:
-            normal = [-v for v in normal]
-        self.normal = normal
-        self.offset = normal[0] * point[0] + normal[1] * point[1] + normal[2] * point[2]
-        self.weight = weight
-        self.z = point[2]
-        self.cxy = (point[0], point[1])
+            self.weight = int(w_sum)
+        if nz < 0:
+            nx, ny, nz = -nx, -ny, -nz
+        self.normal = [nx, ny, nz]
+        self.offset = nx * px + ny * py + nz * pz
+        self.z = pz
+        self.cxy = (px, py)
         self.normals = self.lengths = None
         self._list = None
 
