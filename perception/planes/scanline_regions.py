@@ -44,14 +44,18 @@ from perception.planes.scanline_sort import argsort, argsort_positive
 
 @njit(cache=True, error_model="numpy")
 def _first_at_or_after(col, lo, hi, c):
-    """First index in [lo, hi) with ``col[i] >= c`` (col ascending there), else hi."""
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if col[mid] < c:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
+    """First index in [lo, hi) with ``col[i] >= c`` (col strictly ascending there, ``c >=
+    col[lo]`` or none), else hi.
+
+    The columns of a segment's points increase by at least 1 per point, so that index is
+    at most ``lo + (c - col[lo])``; the search walks down from there (a gap of invalid
+    points costs one step each), usually zero or one step instead of a binary search's
+    mispredicted halvings (the same index).
+    """
+    top = min(lo + max(c - col[lo], 0), hi)
+    while top > lo and col[top - 1] >= c:
+        top -= 1
+    return top
 
 
 @njit(cache=True, error_model="numpy")
