@@ -56,9 +56,18 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
         ``X, Y, Z`` are the members' coordinates [m] (contiguous, for the hulls).
     """
     count = np.zeros(num, np.int64)
-    for k in lab:
-        if k >= 0:
-            count[k] += 1
+    # By runs of equal labels: one add per run, not an increment per point through memory
+    # (a chain of stores and reloads of the same counter along a run).
+    npts = len(lab)
+    p = 0
+    while p < npts:
+        kl = lab[p]
+        q = p + 1
+        while q < npts and lab[q] == kl:
+            q += 1
+        if kl >= 0:
+            count[kl] += q - p
+        p = q
     plane_of_label = np.full(num, -1, np.int64)
     K = 0
     for k in range(num):
@@ -79,7 +88,6 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
     # Runs of equal labels (a scan-line piece's points are consecutive): the fill position
     # and the coordinate sums stay in registers along a run instead of a store-to-load
     # chain through memory per point (the same additions in the same order: same sums).
-    npts = len(lab)
     p = 0
     while p < npts:
         kl = lab[p]
