@@ -31,11 +31,12 @@ except ImportError as e:  # pragma: no cover - numba is a declared dependency
 
 @njit(cache=True, error_model="numpy")
 def riser_heights(P, start, count, heights, max_height, tolerance):
-    """Lowest and highest vertex of each vertical plane's polygon and whether it may be a
-    riser: ``z1 - z0 <= max_height`` and ``min |z1 - heights| <= tolerance``.
+    """Lowest and highest vertex of each vertical plane's polygon and which may be risers:
+    ``z1 - z0 <= max_height`` and ``min |z1 - heights| <= tolerance``.
 
     As the numpy batch of :func:`perception.stairs_edges.make_risers` before this kernel
-    (``minimum`` / ``maximum.reduceat`` and the ``min`` over heights, NaN propagating).
+    (``minimum`` / ``maximum.reduceat`` and the ``min`` over heights, NaN propagating),
+    with ``numpy.flatnonzero`` of the test.
 
     Args:
         P: Polygon vertices (n, 3) [m], polygons concatenated.
@@ -44,52 +45,58 @@ def riser_heights(P, start, count, heights, max_height, tolerance):
         max_height, tolerance: ``StairConfig.max_riser_height``, ``riser_top_tolerance`` [m].
 
     Returns:
-        ``(z0, z1, ok)``, each (M,).
+        ``(z, keep)``: ``z`` (M, 2) the lowest and highest vertex height of each polygon
+        [m], ``keep`` (K,) the indices of the polygons passing the test, ascending.
     """
     M = start.shape[0]
-    z0, z1 = np.empty(M), np.empty(M)
-    ok = np.zeros(M, dtype=np.bool_)
+    z = np.empty((M, 2))
+    keep = np.empty(M, dtype=np.intp)
+    K = 0
     for k in range(M):
         lo, hi = start[k], start[k] + count[k]
         a = b = P[lo, 2]
         for i in range(lo + 1, hi):
-            z = P[i, 2]
-            if not (a <= z or a != a):
-                a = z
-            if not (b >= z or b != b):
-                b = z
-        z0[k], z1[k] = a, b
+            zi = P[i, 2]
+            if not (a <= zi or a != a):
+                a = zi
+            if not (b >= zi or b != b):
+                b = zi
+        z[k, 0], z[k, 1] = a, b
         near = abs(b - heights[0])
         for h in heights[1:]:
             d = abs(b - h)
             if not (near <= d or near != near):
                 near = d
-        ok[k] = (b - a <= max_height) and (near <= tolerance)
-    return z0, z1, ok
+        if (b - a <= max_height) and (near <= tolerance):
+            keep[K] = k
+            K += 1
+    return z, keep[:K]
 
 
 @njit(cache=True, error_model="numpy")
-def riser_extents(P, start, count, px, py, z0, z1, band):
-    """Extents along each riser's line of its polygon, of its top and of its bottom vertices.
+def riser_extents(P, start, count, keep, px, py, z, band):
+    """Extents along each kept riser's line of its polygon, of its top and of its bottom
+    vertices.
 
-    Per polygon ``k``: ``t = px[k] x + py[k] y`` of every vertex; its smallest and largest
-    over all vertices, over those with ``z >= z1[k] - band`` (top) and those with
-    ``z <= z0[k] + band`` (bottom), as the plain-Python loop of
+    Per kept polygon ``k = keep[j]``: ``t = px[j] x + py[j] y`` of every vertex; its
+    smallest and largest over all vertices, over those with ``z >= z[k, 1] - band`` (top)
+    and those with ``z <= z[k, 0] + band`` (bottom), as the plain-Python loop of
     :func:`perception.stairs_edges.make_risers` before this kernel (Python's ``min`` and
     ``max``: the first of equal values kept).
 
     Returns:
         (K, 6): ``t0, t1, top0, top1, bottom0, bottom1`` [m].
     """
-    K = start.shape[0]
+    K = keep.shape[0]
     out = np.empty((K, 6))
-    for k in range(K):
+    for j in range(K):
+        k = keep[j]
         lo, hi = start[k], start[k] + count[k]
-        top, bottom = z1[k] - band, z0[k] + band
+        top, bottom = z[k, 1] - band, z[k, 0] + band
         a0 = a1 = b0 = b1 = c0 = c1 = np.nan
         first_top = first_bottom = True
         for i in range(lo, hi):
-            t = px[k] * P[i, 0] + py[k] * P[i, 1]
+            t = px[j] * P[i, 0] + py[j] * P[i, 1]
             if i == lo:
                 a0 = a1 = t
             else:
@@ -115,7 +122,7 @@ def riser_extents(P, start, count, px, py, z0, z1, band):
                         c0 = t
                     if t > c1:
                         c1 = t
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4], out[k, 5] = a0, a1, b0, b1, c0, c1
+        out[j, 0], out[j, 1], out[j, 2], out[j, 3], out[j, 4], out[j, 5] = a0, a1, b0, b1, c0, c1
     return out
 
 

@@ -48,8 +48,8 @@ class Riser:
         "bottom",
     )
 
-    def __init__(self, plane: Plane, z: tuple, t: tuple, top: tuple, bottom: tuple):
-        nx, ny, nz = plane.normal.tolist()
+    def __init__(self, plane: Plane, normal: list, z: list, t: tuple, top: tuple, bottom: tuple):
+        nx, ny, nz = normal  # plane.normal.tolist()
         h = math.hypot(nx, ny)
         self.normal = (nx, ny, nz)
         self.offset = float(plane.offset)
@@ -84,7 +84,7 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
     counts = np.array(sizes, dtype=np.intp)
     starts = np.array([0, *itertools.accumulate(sizes[:-1])], dtype=np.intp)
     P = np.concatenate(polys)
-    z0, z1, ok = riser_heights(
+    z, keep = riser_heights(
         P,
         starts,
         counts,
@@ -92,28 +92,26 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
         cfg.max_riser_height,
         cfg.riser_top_tolerance,
     )
-    keep = np.flatnonzero(ok)
     if not len(keep):
         return []
-    z0, z1 = z0[keep], z1[keep]
+    kept = keep.tolist()
     # The line direction perpendicular to the normal in xy, by Python's math.hypot (the
     # compiled hypot is the C library's, which may differ in the last bit).
+    normals = [vertical[k].normal.tolist() for k in kept]
     px, py = [], []
-    for k in keep.tolist():
-        nx, ny = vertical[k].normal.tolist()[:2]  # as float(normal[i]), without the scalars
+    for nx, ny, _ in normals:
         h = math.hypot(nx, ny)
         px.append(-ny / h)
         py.append(nx / h)
     ext = riser_extents(
-        P, starts[keep], counts[keep], np.array(px), np.array(py), z0, z1, cfg.edge_band
+        P, starts, counts, keep, np.array(px), np.array(py), z, cfg.edge_band
     ).tolist()
+    zs = z.tolist()
     out = []
-    for k, zlo, zhi, (t0, t1, a0, a1, b0, b1) in zip(
-        keep.tolist(), z0.tolist(), z1.tolist(), ext, strict=True
-    ):
+    for k, normal, (t0, t1, a0, a1, b0, b1) in zip(kept, normals, ext, strict=True):
         if t1 - t0 < cfg.min_riser_width:
             continue
-        out.append(Riser(vertical[k], (zlo, zhi), (t0, t1), (a0, a1), (b0, b1)))
+        out.append(Riser(vertical[k], normal, zs[k], (t0, t1), (a0, a1), (b0, b1)))
     return out
 
 

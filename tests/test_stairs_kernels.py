@@ -231,7 +231,11 @@ def test_riser_kernels_equal_the_numpy_and_python_code():
         polys.append(np.column_stack([np.cos(yaw) * t, np.sin(yaw) * t, z]))
     V, start, count = _batch(polys)
     heights = [0.1, 0.25, 0.4]
-    z0, z1, ok = riser_heights(V, start, count, np.array(heights), 0.4, 0.05)
+    z, keep = riser_heights(V, start, count, np.array(heights), 0.4, 0.05)
+    z0, z1 = z[:, 0].copy(), z[:, 1].copy()
+    ok = np.zeros(len(polys), dtype=bool)
+    ok[keep] = True
+    np.testing.assert_array_equal(np.diff(keep) > 0, True)  # ascending, as flatnonzero
     z0_ref = np.minimum.reduceat(V[:, 2], start)
     z1_ref = np.maximum.reduceat(V[:, 2], start)
     near = np.abs(z1_ref[:, None] - np.asarray(heights)[None, :]).min(axis=1) <= 0.05
@@ -253,8 +257,10 @@ def test_riser_kernels_equal_the_numpy_and_python_code():
             if zz <= float(z0[k]) + 0.05:
                 t_bot.append(t)
         want.append([min(t_all), max(t_all), min(t_top), max(t_top), min(t_bot), max(t_bot)])
-    got = riser_extents(V, start, count, np.array(px), np.array(py), z0, z1, 0.05)
+    got = riser_extents(V, start, count, np.arange(len(polys)), np.array(px), np.array(py), z, 0.05)
     assert got.tolist() == want
+    sub = riser_extents(V, start, count, keep, np.array(px)[keep], np.array(py)[keep], z, 0.05)
+    assert sub.tolist() == [want[k] for k in keep.tolist()]
 
 
 def _band_reference(pts, nx, ny, c, band):
