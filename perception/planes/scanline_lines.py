@@ -311,13 +311,18 @@ def extract_lines_and_means(
     pm, pd = np.zeros((1025, 9)), np.zeros((1025, 6))
     gap2, len2 = gap_distance * gap_distance, min_line_length * min_line_length
     floor2, split2 = sigma_floor * sigma_floor, split_factor * split_factor
+    # Group breaks first, in a loop without branches (SIMD code): a break before point i
+    # where it is more than gap_distance from point i - 1 or in another row, and at the end.
+    brk = np.empty(num + 1, np.bool_)
+    for i in range(1, num):
+        dx, dy, dz = x[i] - x[i - 1], y[i] - y[i - 1], z[i] - z[i - 1]
+        brk[i] = (dx * dx + dy * dy + dz * dz > gap2) | (row[i] != row[i - 1])
+    brk[num] = True
     out = 0
     g0 = 0
     for i in range(1, num + 1):
-        if i < num:
-            dx, dy, dz = x[i] - x[i - 1], y[i] - y[i - 1], z[i] - z[i - 1]
-            if not (dx * dx + dy * dy + dz * dz > gap2 or row[i] != row[i - 1]):
-                continue
+        if not brk[i]:
+            continue
         g, g0 = g0, i
         if i - g < min_line_points:
             continue
