@@ -210,6 +210,22 @@ def prepare_batch(V, start, count, hull_max):
     return _pack(status, flip, dented, fixed, start2, count2, O2, length2, N2)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _float_mod(x, w):
+    """Python's float ``x % w`` for ``w > 0`` [same unit], with no ``fmod`` for
+    ``-w < x < 2 w``: there ``fmod(x, w)`` is ``x`` or exactly ``x - w`` (Sterbenz),
+    and Python's sign fix-up adds ``w`` to a negative remainder and makes a zero ``+0.0``;
+    anything else (NaN too) by ``%`` itself."""
+    if -w < x < 2.0 * w:
+        m = x - w if x >= w else x
+        if m < 0.0:
+            return m + w
+        if m == 0.0:
+            return 0.0
+        return m
+    return x % w
+
+
 @njit(cache=True, error_model="numpy")
 def support_gaps(V, N, atan, start, count):
     """Separations of every outline from every other's edges, and widths across own edges.
@@ -234,17 +250,18 @@ def support_gaps(V, N, atan, start, count):
         start, count: First vertex and number of vertices of each outline.
 
     Returns:
-        ``(G (L, L), narrow (L,), longest (L,))``: ``G[a, b]``, the larger of the largest
-        separation of outline ``b`` beyond the edges of ``a`` and of ``a`` beyond those of
-        ``b`` [m]; the narrowest and longest width of each outline across its own edges [m].
+        (L + 2, L), one array (one boxed result): rows ``0 .. L - 1`` are ``G``, where
+        ``G[a, b]`` is the larger of the largest separation of outline ``b`` beyond the
+        edges of ``a`` and of ``a`` beyond those of ``b`` [m]; rows ``L`` and ``L + 1`` the
+        narrowest and longest width of each outline across its own edges [m].
     """
     n, L = V.shape[0], start.shape[0]
     two_pi = 2.0 * np.pi
     ang = np.empty(n)
     phi = np.empty(n)  # the direction -n_e of every edge
     for i in range(n):
-        ang[i] = atan[i] % two_pi
-        phi[i] = (ang[i] + np.pi) % two_pi
+        ang[i] = _float_mod(atan[i], two_pi)
+        phi[i] = _float_mod(ang[i] + np.pi, two_pi)
     sup = np.empty(n)
     key = np.empty(n)
     for k in range(L):
@@ -296,7 +313,7 @@ def support_gaps(V, N, atan, start, count):
             G[a, b] = g
         for e in range(lo, hi):
             own[e] = -M[a, e]
-    narrow, longest = np.empty(L), np.empty(L)
+    out = np.empty((L + 2, L))  # G symmetrised, narrow, longest
     for a in range(L):  # numpy.minimum / maximum.reduceat of own
         lo, hi = start[a], start[a] + count[a]
         mn = mx = own[lo]
@@ -306,13 +323,12 @@ def support_gaps(V, N, atan, start, count):
                 mn = v
             if not (mx >= v or mx != mx):
                 mx = v
-        narrow[a], longest[a] = mn, mx
-    sym = np.empty((L, L))
+        out[L, a], out[L + 1, a] = mn, mx
     for a in range(L):  # numpy.maximum(G, G.T)
         for b in range(L):
             g, h = G[a, b], G[b, a]
-            sym[a, b] = g if (g >= h or g != g) else h
-    return sym, narrow, longest
+            out[a, b] = g if (g >= h or g != g) else h
+    return out
 
 
 @njit(cache=True, error_model="numpy")

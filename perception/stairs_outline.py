@@ -233,7 +233,9 @@ def gaps_and_extents(
         N = np.concatenate([lv.normals for lv in levels])
     # The searches, separations and reductions in one compiled loop
     # (perception.stairs_kernels), on numpy's arctan2 of the normals.
-    return support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
+    out = support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
+    L = len(out) - 2
+    return out[:L], out[L], out[L + 1]
 
 
 def gaps_and_extents_dense(levels: list[Level]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -189,7 +189,8 @@ def test_support_gaps_equal_the_numpy_search():
     V = np.concatenate(polys)
     N = _numpy_edges(V, start, count)[2]
     G_ref, own_ref, ang, phi = _gaps_reference(V, N, start, count)
-    G, narrow, longest = support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
+    out = support_gaps(V, N, np.arctan2(N[:, 1], N[:, 0]), start, count)
+    G, narrow, longest = out[: len(polys)], out[len(polys)], out[len(polys) + 1]
     assert G.tobytes() == np.maximum(G_ref, G_ref.T).tobytes()
     assert narrow.tobytes() == np.minimum.reduceat(own_ref, start).tobytes()
     assert longest.tobytes() == np.maximum.reduceat(own_ref, start).tobytes()
@@ -433,3 +434,24 @@ def test_block_minima_equal_numpy_reduceat():
         Gp = G[perm][:, perm]
         want = np.minimum.reduceat(np.minimum.reduceat(Gp, starts, axis=0), starts, axis=1)
         assert block_minima(G, perm.astype(np.intp), starts).tobytes() == want.tobytes()
+
+
+def test_float_mod_equals_python_modulo():
+    """The kernels' fmod-free remainder equals Python's ``%`` bit for bit (signed zeros,
+    both ends of its fast range, NaN, infinities, far values)."""
+    from perception.stairs_kernels import _float_mod
+
+    two_pi = 2.0 * np.pi
+    rng = np.random.default_rng(7)
+    xs = np.concatenate(
+        [
+            rng.uniform(-np.pi, np.pi, 2000),
+            rng.uniform(-3 * two_pi, 3 * two_pi, 2000),
+            np.arctan2(rng.normal(size=500), rng.normal(size=500)) + np.pi,
+            [0.0, -0.0, np.pi, -np.pi, two_pi, -two_pi, 2 * two_pi, np.nextafter(two_pi, 0)],
+            [np.nextafter(-two_pi, 0), np.nextafter(2 * two_pi, 0), np.inf, -np.inf, np.nan],
+        ]
+    ).tolist()
+    for x in xs:
+        got, want = _float_mod(x, two_pi), x % two_pi
+        assert np.float64(got).tobytes() == np.float64(want).tobytes(), (x, got, want)
