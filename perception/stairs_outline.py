@@ -19,8 +19,8 @@ import numpy as np
 from perception.planes.base import Plane
 from perception.stairs_kernels import (
     NOT_HULLED,
+    PREPARED,
     REPEATED,
-    STILL_DENTED,
     monotone_chain,
     prepare_batch,
     projection_extents,
@@ -160,6 +160,14 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
     )
     rows = ints.tolist()  # per outline: flip, dented, fixed, start2, count2
     O, N, length = geom[:, 0:2], geom[:, 2:4], geom[:, 4]
+    if status == PREPARED:  # the common case, in one pass (a fixed outline's are O's)
+        for lv, poly, (flip, _, fixed, lo, c) in zip(levels, polys, rows, strict=True):
+            if fixed:
+                lv._poly, lv._list = O[lo : lo + c], None
+            elif flip:
+                lv._poly, lv._list = poly[::-1], None
+            lv.lengths, lv.normals = length[lo : lo + c], N[lo : lo + c]
+        return (O, N, ints[:, 3], ints[:, 4]) if L == everyone else None
     for k, row in enumerate(rows):
         if row[0]:
             levels[k]._poly, levels[k]._list = polys[k][::-1], None
@@ -175,14 +183,10 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
                     levels[k]._poly, levels[k]._list = hull, None
         batch = prepare_outlines(levels, convex=True)
         return batch if L == everyone else None
-    for k, (_, _, fixed, lo, c) in enumerate(rows):
+    for k, (_, _, fixed, lo, c) in enumerate(rows):  # STILL_DENTED: the rest, one by one
         if fixed:
             levels[k]._poly, levels[k]._list = O[lo : lo + c], None
-    if status == STILL_DENTED:
-        return _prepare_each(levels)
-    for lv, (_, _, _, lo, c) in zip(levels, rows, strict=True):
-        lv.lengths, lv.normals = length[lo : lo + c], N[lo : lo + c]
-    return (O, N, ints[:, 3], ints[:, 4]) if L == everyone else None
+    return _prepare_each(levels)
 
 
 def _prepare_each(levels: list[Level]) -> None:
