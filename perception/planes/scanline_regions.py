@@ -39,7 +39,7 @@ from perception.planes.scanline_fit import (
     plane_weights,
     smallest_eigenvalue,
 )
-from perception.planes.scanline_sort import argsort, argsort_positive
+from perception.planes.scanline_sort import argsort_positive
 
 
 @njit(cache=True, error_model="numpy")
@@ -371,11 +371,16 @@ def grow(
                         common += 1
                 grown = 3 + na
                 changed = grown + nm - 2 * common
-                members[0], members[1], members[2] = a, b, c
+                # The new members ascending: those marked with this stamp, found by a scan
+                # over their index range (a few times the members) instead of a sort.
+                lo, hi = min(a, min(b, c)), max(a, max(b, c))
                 for i in range(na):
-                    members[3 + i] = added[i]
-                nm = grown
-                members[:nm] = members[:nm][argsort(members[:nm].astype(np.float64))]
+                    lo, hi = min(lo, added[i]), max(hi, added[i])
+                nm = 0
+                for j in range(lo, hi + 1):
+                    if mark[j] == stamp:
+                        members[nm] = j
+                        nm += 1
                 for k in range(10):
                     msum[k] = 0.0
                 for i in range(nm):
