@@ -106,7 +106,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
     return out
 
 
-def _walking_line(line_f, line_b, front, back):
+def _walking_line(line_f, line_b, front, back, u):
     """Where the walking line crosses the front and back edge lines [m].
 
     The tread spans the union of its two edges' observed extents across the ascent (each
@@ -118,30 +118,30 @@ def _walking_line(line_f, line_b, front, back):
     Args:
         line_f, line_b: Front and back edge lines ``(nx, ny, c)``, normals along the ascent.
         front, back: The edges' end points ``((x0, y0), (x1, y1))`` [m].
+        u: The ascent, ``_unit`` of the sum of the two normals.
 
     Returns:
-        ``(p_f, p_b)``: the walking line's points on the front and back line [m].
+        ``(p_f, p_b)``: the walking line's points on the front and back line [m]: the
+        point q of a line ``n . q = c`` with ``d . q = mid``.
     """
     (fx, fy, cf), (bx, by, cb) = line_f[:3], line_b[:3]
-    ux, uy = _unit(fx + bx, fy + by)
+    ux, uy = u
     dx, dy = -uy, ux
     (f0, f1), (b0, b1) = front, back
     # The four ends' coordinates across the ascent, in this order (min / max as of a list).
     t0, t1 = dx * f0[0] + dy * f0[1], dx * f1[0] + dy * f1[1]
     t2, t3 = dx * b0[0] + dy * b0[1], dx * b1[0] + dy * b1[1]
     mid = 0.5 * (min(t0, t1, t2, t3) + max(t0, t1, t2, t3))
-    return _point_on_line(fx, fy, cf, dx, dy, mid), _point_on_line(bx, by, cb, dx, dy, mid)
+    det_f, det_b = fx * dy - fy * dx, bx * dy - by * dx
+    return (
+        ((cf * dy - mid * fy) / det_f, (mid * fx - cf * dx) / det_f),
+        ((cb * dy - mid * by) / det_b, (mid * bx - cb * dx) / det_b),
+    )
 
 
 def _unit(x: float, y: float) -> tuple[float, float]:
     n = math.hypot(x, y) or 1.0
     return x / n, y / n
-
-
-def _point_on_line(nx, ny, c, dx, dy, t):
-    """The point q of the line ``n . q = c`` with ``d . q = t`` (``d`` not along ``n``)."""
-    det = nx * dy - ny * dx
-    return ((c * dy - t * ny) / det, (t * nx - c * dx) / det)
 
 
 def tread_record(
@@ -178,7 +178,7 @@ def tread_record(
     if cfg.walking_line == "extents":
         # Depth between the edge lines along the walking line (through the middle of both
         # edges' extents: either edge may be cut short by the view).
-        p_f, p_b = _walking_line(line_f, line_b, (f0, f1), (b0, b1))
+        p_f, p_b = _walking_line(line_f, line_b, (f0, f1), (b0, b1), (ux, uy))
     else:
         p_f, p_b = m_f, ((b0[0] + b1[0]) / 2, (b0[1] + b1[1]) / 2)
     front_width = math.dist(f0, f1)
