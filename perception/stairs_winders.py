@@ -152,8 +152,10 @@ def pool_walking_line(results: list[dict], cfg: StairConfig) -> None:
                 h = c - (nx * axis[0] + ny * axis[1])
                 r["line_f"] = (fx, fy, fx * axis[0] + fy * axis[1] + h)
                 r["u"] = _unit(fx + nx, fy + ny)
-            off = max(
-                abs(ln[2] - ln[0] * axis[0] - ln[1] * axis[1]) for ln in (r["line_f"], r["line_b"])
+            lf, lb = r["line_f"], r["line_b"]
+            off = max(  # two arguments, not a generator: the same first-maximum rule
+                abs(lf[2] - lf[0] * axis[0] - lf[1] * axis[1]),
+                abs(lb[2] - lb[0] * axis[0] - lb[1] * axis[1]),
             )
             if off > cfg.winder_axis_tolerance:
                 continue
