@@ -46,8 +46,8 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
             groups[-1].append(i)
         else:
             groups.append([i])
-    multi = [i for g in groups if len(g) > 1 for i in g]
     batched = sum([len(lv.poly) for lv in singles]) <= batch_limit
+    multi = [] if batched else [i for g in groups if len(g) > 1 for i in g]
     if batched:
         batch = prepare_outlines(singles)  # its concatenated outlines serve the gaps
         G, narrow, longest = gaps_and_extents(singles, batch)
@@ -86,8 +86,8 @@ def _group(horizontal: list[Plane], cfg: StairConfig, batch_limit: int):
         perm = [c[0] for c in clusters]
         return levels, G[perm][:, perm], narrow[perm], longest[perm]
     perm = [i for c in clusters for i in c]
-    starts = [0, *itertools.accumulate(len(c) for c in clusters[:-1])]
-    gaps = block_minima(G, np.array(perm, dtype=np.intp), np.array(starts, dtype=np.intp))
+    starts = np.array([0, *itertools.accumulate([len(c) for c in clusters[:-1]])], dtype=np.intp)
+    gaps = block_minima(G, np.array(perm, dtype=np.intp), starts)
     # NB: indexed by position in ``perm``, not by plane (so since 522f926); a single-plane
     # level whose position differs from its plane's index (1 of 46 merging scans
     # recorded) takes another plane's extents. Kept as it is: output unchanged here.
