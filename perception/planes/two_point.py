@@ -25,17 +25,20 @@ than every vector perpendicular to the direction: that would also take the vecto
 winder risers, which the next rounds need); points already in a segment are not sliced
 again; each direction is refined from its segments' normals and the cloud re-sliced along
 it; segments are fitted robustly and rejected when their normal leaves the slicing
-direction or their rms fills the slice; and, after merging, every point is reassigned to
+direction or their rms fills the slice; after merging, every point is reassigned to
 the nearest nearby plane (the riser strips that tread slices take go back to their
-risers); finally each plane reports the fit of its core, without the strips within
-``border_band`` of a neighbouring plane at an angle
+risers), and the reassigned planes are merged again by the paper's thresholds (the
+reassignment refits them: pieces the first merge kept apart may now be one plane,
+:func:`~perception.planes.two_point_refine.remerge`); finally each plane reports the fit
+of its core, without the strips within ``border_band`` of a neighbouring plane at an angle
 (:mod:`~perception.planes.two_point_border`: the creases that stereo rounds and the
 lidar's mixed pixels tilt a riser's fit over all its inliers by 2-5 deg; inliers and
 labels are unchanged). Organization is ignored, so unorganized clouds and clouds merged
 from several viewpoints work alike.
 
 Speed (ours): directions, slices, clusters and merging run on a random subset of at most
-``segment_max_points`` points; only the final reassignment labels every point (against the
+``segment_max_points`` points; only the final reassignment (and the second merge) use every
+point (the reassignment labels them against the
 planes found, with their local orientation from the subset). The loops (each slicing pass,
 the local orientation, the merge adjacency, the reassignment, RANSAC scoring and
 supporters, the neighbour search of V on a grid of 7 cm cells instead of a KD-tree) are
@@ -65,7 +68,7 @@ from perception.planes.two_point_border import border_fitted_planes
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_local import local_orientation
 from perception.planes.two_point_neighbour_kernels import finite_centred
-from perception.planes.two_point_refine import merge, point_voxels, reassign
+from perception.planes.two_point_refine import merge, point_voxels, reassign, remerge
 from perception.planes.two_point_sampling import (
     ransac_direction,
     sample_difference_vectors,
@@ -205,6 +208,8 @@ def segment(
         voxels = point_voxels(points, config)
         if config.reassign:
             groups = reassign(points, groups, local, config, voxels)
+            if config.remerge:
+                groups = remerge(points, groups, config, voxels)
             timings["reassign"] = time.perf_counter() - t0
     groups = [np.sort(g) for g in groups if len(g) >= config.min_cluster_size]
     groups.sort(key=lambda g: (-len(g), int(g[0])))

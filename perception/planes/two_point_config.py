@@ -86,6 +86,10 @@ class TwoPointConfig:
     """Finally give every point to the nearest plane (within ``trim_sigmas`` robust
     sigmas, clipped to half a slice .. a slice) among the planes occupying its
     neighbourhood (ours); False keeps the sliced segments (of the subset only)."""
+    remerge: bool = True
+    """After the reassignment, merge its planes again by the paper's thresholds
+    (``merge_angle_deg``, ``merge_offset``, adjacency in ``merge_cell`` voxels; ours:
+    :func:`~perception.planes.two_point_refine.remerge`); only with ``reassign``."""
     reassign_cell: float = 0.06
     """Voxel size of the reassignment's neighbourhood [m] (ours): a plane is a candidate
     for a point when one of its points is in the point's voxel or a 26-neighbour."""
@@ -158,6 +162,7 @@ class TwoPointConfig:
             ("max_rms_fraction", self.max_rms_fraction > 0, "> 0"),
             ("local_planarity", 0 < self.local_planarity <= 1, "in (0, 1]"),
             ("reassign", isinstance(self.reassign, bool), "True or False"),
+            ("remerge", isinstance(self.remerge, bool), "True or False"),
         ]
         for name, ok, allowed in checks:
             if not ok:

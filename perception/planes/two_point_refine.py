@@ -59,7 +59,12 @@ def merge(points: np.ndarray, segments: list[Segment], config: TwoPointConfig) -
     _, order, starts, around = voxel_neighbours(keys[idx], offsets, radix_argsort(keys[idx]))
     adjacent = segment_adjacency(order, starts, around, seg, len(segments))
     close = _close(segments, config) & adjacent
-    parent = list(range(len(segments)))
+    return [np.concatenate([segments[k].indices for k in g]) for g in _components(close)]
+
+
+def _components(close: np.ndarray) -> list:
+    """Connected components (lists of indices, by first member) of a symmetric pair mask."""
+    parent = list(range(len(close)))
 
     def root(i: int) -> int:
         while parent[i] != i:
@@ -70,9 +75,9 @@ def merge(points: np.ndarray, segments: list[Segment], config: TwoPointConfig) -
     for i, j in zip(*np.nonzero(np.triu(close, 1)), strict=True):
         parent[root(j)] = root(i)
     groups: dict[int, list] = {}
-    for k in range(len(segments)):
+    for k in range(len(close)):
         groups.setdefault(root(k), []).append(k)
-    return [np.concatenate([segments[k].indices for k in g]) for g in groups.values()]
+    return list(groups.values())
 
 
 def _close(segments: list[Segment], config: TwoPointConfig) -> np.ndarray:
@@ -80,6 +85,11 @@ def _close(segments: list[Segment], config: TwoPointConfig) -> np.ndarray:
     normals = np.array([s.normal for s in segments])
     centroids = np.array([s.centroid for s in segments])
     plane_offsets = np.array([s.offset for s in segments])
+    return _close_planes(normals, centroids, plane_offsets, config)
+
+
+def _close_planes(normals, centroids, plane_offsets, config: TwoPointConfig) -> np.ndarray:
+    """(S, S) mask of plane pairs within the merge thresholds (11 deg, 3 cm)."""
     gap = np.abs(centroids @ normals.T - plane_offsets[None, :])
     cos_max = math.cos(math.radians(config.merge_angle_deg))
     return (np.abs(normals @ normals.T) >= cos_max) & (
@@ -103,7 +113,7 @@ def _merge_coplanar(segments: list[Segment], config: TwoPointConfig) -> list:
 
 
 def robust_planes(points: np.ndarray, groups: list, config: TwoPointConfig):
-    """Robust planes of disjoint point groups: (normals, offsets, robust sigmas).
+    """Robust planes of disjoint point groups: (normals, offsets, robust sigmas, means).
 
     A total-least-squares fit per group, then one refit of the points within
     ``trim_sigmas`` robust sigmas (1.4826 x median absolute distance, at least
@@ -121,7 +131,47 @@ def robust_planes(points: np.ndarray, groups: list, config: TwoPointConfig):
         sigma = _MAD_TO_SIGMA * group_medians(dist[keep], group[keep], num, cap)
         keep = dist <= np.maximum(config.trim_sigmas * sigma, config.trim_floor)[group]
     offsets = np.einsum("ij,ij->i", normals, mean)
-    return normals, offsets, sigma
+    return normals, offsets, sigma, mean
+
+
+def remerge(points: np.ndarray, groups: list, config: TwoPointConfig, voxels: tuple) -> list:
+    """Step 6 (the paper's merge, :func:`merge`) again, on the planes after :func:`reassign`.
+
+    Why: the reassignment moves points between planes and refits them, so two planes that
+    the first merge kept apart may now be within the paper's thresholds (11 deg, 3 cm):
+    on the bench's lidar sweeps, pieces at a tread's ends, whose segments held wall or
+    step-side points, end up about 1 cm above the tread and parallel to it; as separate
+    planes they split the tread's points and cut its outline short (riser pieces split
+    the same way hand the reconstruction a fragment for a riser). Planes are the
+    total-least-squares fits of the groups; adjacent when their points share a block of
+    ``reassign_cell`` voxels (the reassignment's neighbourhood, :func:`point_voxels`).
+
+    Args:
+        points: (N, 3) points [m].
+        groups: Index arrays (into ``points``), one per plane, disjoint.
+        config: ``merge_offset``, ``merge_angle_deg``.
+        voxels: :func:`point_voxels` of ``points``.
+
+    Returns:
+        The merged index arrays, sorted; empty groups are dropped.
+    """
+    groups = [g for g in groups if len(g)]
+    if len(groups) < 2:
+        return groups
+    label = np.full(len(points), -1, dtype=np.int64)
+    for k, g in enumerate(groups):
+        label[g] = k
+    # Total-least-squares fits (the reassignment kept each point within its plane's bound).
+    idx = np.flatnonzero(label >= 0)
+    _, means, normals, _ = group_fits(points[idx], label[idx], len(groups))
+    offsets = np.einsum("ij,ij->i", normals, means)
+    _, order, starts, around = voxels
+    adjacent = segment_adjacency(order, starts, around, label, len(groups))
+    close = _close_planes(normals, means, offsets, config) & adjacent
+    return [
+        groups[ks[0]] if len(ks) == 1 else np.sort(np.concatenate([groups[k] for k in ks]))
+        for ks in _components(close)
+    ]
 
 
 def point_voxels(points: np.ndarray, config: TwoPointConfig) -> tuple:
@@ -159,7 +209,7 @@ def reassign(
     """
     if not groups:
         return []
-    normals, offsets, sigmas = robust_planes(points, groups, config)
+    normals, offsets, sigmas, _ = robust_planes(points, groups, config)
     bound = np.clip(
         config.trim_sigmas * sigmas, 0.5 * config.slice_thickness, config.slice_thickness
     )
