@@ -49,7 +49,7 @@ def hull(points, members, normal, offset):
 
 
 @njit(cache=True, error_model="numpy")
-def _quickhull_step(uv, keep, nk, ou, ov, margin):
+def _quickhull_step(uv, keep, nk, ou, ov, margin, work):
     """Discard the survivors strictly inside the octagon refined by one quickhull step.
 
     One step of quickhull (Eddy 1977, "A new convex hull algorithm for planar sets", ACM
@@ -61,9 +61,10 @@ def _quickhull_step(uv, keep, nk, ou, ov, margin):
     ``margin`` [m^2] as the octagon) is strictly inside the hull: not a hull vertex. On the
     bench sweeps this keeps about one survivor in five, so the sort and the chain that
     follow handle about 1 000 points per sweep instead of 5 000. The survivors left are
-    compacted in place in their order; returns their number.
+    compacted in place in their order; returns their number. ``work``: (5, 16) float
+    scratch (the refined polygon and its edges).
     """
-    pu, pv = np.empty(16), np.empty(16)
+    pu, pv = work[0], work[1]
     nv = 0
     for k in range(8):
         pu[nv], pv[nv] = ou[k], ov[k]
@@ -80,7 +81,10 @@ def _quickhull_step(uv, keep, nk, ou, ov, margin):
         if tb >= 0:
             pu[nv], pv[nv] = uv[tb, 0], uv[tb, 1]
             nv += 1
-    A, B, C = np.zeros(16), np.zeros(16), np.full(16, -np.inf)
+    A, B, C = work[2], work[3], work[4]
+    A[:] = 0.0
+    B[:] = 0.0
+    C[:] = -np.inf
     for k in range(nv):
         du, dv = pu[(k + 1) % nv] - pu[k], pv[(k + 1) % nv] - pv[k]
         if du == 0.0 and dv == 0.0:
@@ -103,6 +107,22 @@ def _quickhull_step(uv, keep, nk, ou, ov, margin):
 def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
     """Convex hull of the points ``(X, Y, Z)`` projected on the plane: (K, 3), counter-clockwise.
 
+    :func:`_hull_into` with its own scratch and output (``inside``, ``U``, ``V``: (n,)
+    scratch as there).
+    """
+    n = len(X)
+    keep, uv, chain = np.empty(n, np.int64), np.empty((n, 2)), np.empty(2 * n + 1, np.int64)
+    out = np.empty((max(n, 2), 3))
+    work = np.empty((8, 16))
+    h = _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out, 0)
+    return out[:h].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out, o0):
+    """Convex hull of the points ``(X, Y, Z)`` projected on the plane, counter-clockwise,
+    written to ``out`` from row ``o0``.
+
     Same projection and in-plane basis ``(u, v)`` as :func:`base.hull_polygon` (in-plane
     coordinates as ``p . u``, equal to ``proj(p) . u`` since ``u`` is orthogonal to the
     normal). The octagon of the extreme points in 8 directions (over all the points: a
@@ -119,6 +139,13 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
         inside: (n,) bool scratch.
         U, V: (n,) float scratch: the in-plane coordinates [m], computed once in the
             octagon pass and read by the inside test and the gather.
+        keep, uv, chain: (n,) int, (n, 2) float and (2 n + 1,) int scratch (the survivors,
+            their projections, the chain), at least these sizes.
+        work: (8, 16) float scratch (the octagon, its edges, the quickhull step's).
+        out, o0: The vertices [m] are written to ``out[o0:o0 + h]`` (``h <= max(n, 2)``).
+
+    Returns:
+        The number of vertices ``h``.
     """
     n = len(X)
     nx, ny, nz = normal[0], normal[1], normal[2]
@@ -132,8 +159,7 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
     vx, vy, vz = ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux
     # Extreme points in 8 directions, counter-clockwise from +u
     # (Akl-Toussaint octagon).
-    ou = np.empty(8)
-    ov = np.empty(8)
+    ou, ov = work[0, :8], work[0, 8:]
     # One running extreme per direction, in registers (first point of ties): the maxima of
     # -u, -u - v, -v and u - v are the minima of u, u + v, v and v - u (negation is exact),
     # so four scores per point, each with a maximum and a minimum.
@@ -166,7 +192,10 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
         t = (i0, i1, i2, i3, i4, i5, i6, i7)[k]
         ou[k], ov[k] = U[t], V[t]
     # Edges of the octagon as half-planes A u + B v > C (inside); degenerate edges skipped.
-    A, B, C = np.zeros(8), np.zeros(8), np.full(8, -np.inf)
+    A, B, C = work[1, :8], work[1, 8:], work[2, :8]
+    A[:] = 0.0
+    B[:] = 0.0
+    C[:] = -np.inf
     edges = 0
     scale = 0.0
     for k in range(8):
@@ -202,17 +231,12 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
     # The survivors' projections.
     nk = 0
     for t in range(n):
-        nk += np.int64(not inside[t])
-    keep = np.empty(nk, np.int64)
-    uv = np.empty((nk, 2))
-    nk = 0
-    for t in range(n):
         if not inside[t]:
             keep[nk] = t
             uv[nk, 0], uv[nk, 1] = U[t], V[t]
             nk += 1
     if edges >= 3:
-        nk = _quickhull_step(uv, keep, nk, ou, ov, margin)
+        nk = _quickhull_step(uv, keep, nk, ou, ov, margin, work[3:])
     # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v).
     order = np.argsort(uv[:nk, 0])
     for t in range(1, nk):  # ties in u (exact data): insertion sort by v
@@ -224,7 +248,6 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
         ):
             order[j - 1], order[j] = order[j], order[j - 1]
             j -= 1
-    chain = np.empty(2 * nk + 1, np.int64)
     h = 0
     for t in order:  # lower hull
         while (
@@ -269,15 +292,14 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
                 hi = t
         chain[0], chain[1] = lo, hi
         h = 2
-    out = np.empty((h, 3))
     for t in range(h):
         i = keep[chain[t]]
         px, py, pz = X[i], Y[i], Z[i]
         d = px * nx + py * ny + pz * nz - offset
-        out[t, 0] = px - d * nx
-        out[t, 1] = py - d * ny
-        out[t, 2] = pz - d * nz
-    return out
+        out[o0 + t, 0] = px - d * nx
+        out[o0 + t, 1] = py - d * ny
+        out[o0 + t, 2] = pz - d * nz
+    return h
 
 
 @njit(cache=True, error_model="numpy")
@@ -293,14 +315,31 @@ def hulls_xyz(X, Y, Z, bounds, normals, offsets):
     largest = 0
     for k in range(K):
         largest = max(largest, bounds[k + 1] - bounds[k])
+    # The other scratch too (survivors, chain, octagon and edges: about 15 small arrays
+    # per plane when each hull allocated its own).
     inside = np.empty(largest, np.bool_)
     U, V = np.empty(largest), np.empty(largest)
+    keep, uv = np.empty(largest, np.int64), np.empty((largest, 2))
+    chain = np.empty(2 * largest + 1, np.int64)
+    work = np.empty((8, 16))
     for k in range(K):
         b0, b1 = bounds[k], bounds[k + 1]
         n = b1 - b0
-        poly = hull_xyz(
-            X[b0:b1], Y[b0:b1], Z[b0:b1], normals[k], offsets[k], inside[:n], U[:n], V[:n]
+        h = _hull_into(
+            X[b0:b1],
+            Y[b0:b1],
+            Z[b0:b1],
+            normals[k],
+            offsets[k],
+            inside[:n],
+            U[:n],
+            V[:n],
+            keep,
+            uv,
+            chain,
+            work,
+            out,
+            vb[k],
         )
-        vb[k + 1] = vb[k] + poly.shape[0]
-        out[vb[k] : vb[k + 1]] = poly
+        vb[k + 1] = vb[k] + h
     return out[: vb[K]].copy(), vb
