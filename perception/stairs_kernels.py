@@ -204,6 +204,15 @@ def prepare_batch(V, start, count, hull_max):
     for k in range(L):
         if _orient(V2, start2[k], count2[k], O2):
             fixed[k] = True
+        elif not dented[k]:
+            # The first pass's outline, not reversed again: its edges are the first pass's
+            # (the same vertices and operations; neither repeated nor dented there).
+            lo, lo2 = start[k], start2[k]
+            for i in range(count2[k]):
+                E2[lo2 + i, 0], E2[lo2 + i, 1] = E[lo + i, 0], E[lo + i, 1]
+                length2[lo2 + i] = length[lo + i]
+                N2[lo2 + i, 0], N2[lo2 + i, 1] = N[lo + i, 0], N[lo + i, 1]
+            continue
         r, d = _edges(O2, start2[k], count2[k], E2, length2, N2)
         bad |= r or d
     status = STILL_DENTED if bad else PREPARED
