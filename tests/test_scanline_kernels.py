@@ -42,3 +42,37 @@ def test_hulls_share_scratch_and_match_single_hulls():
             np.empty(n, np.bool_), np.empty(n), np.empty(n),
         )  # fmt: skip
         np.testing.assert_array_equal(polygons[vb[k] : vb[k + 1]], single, err_msg=f"plane {k}")
+
+
+def test_seed_and_grow_is_grow_of_seeds():
+    """The fused seeding and growing (only still-untried unfloored seeds ordered) labels
+    the line segments exactly as grow(seeds(...)), on noisy and noise-free synthetic
+    sweeps and a low sigma floor (many unfloored seeds)."""
+    from perception.planes.scanline import ScanlineConfig
+    from perception.planes.scanline_lines import extract_lines, valid_centred
+    from perception.planes.scanline_regions import grow, neighbours, seed_and_grow, seeds
+    from perception.synthetic import nodding_lidar_scan, straight_stairs
+
+    for noise, floor in ((0.01, 1e-4), (0.0, 1e-4), (0.005, 1e-6)):
+        cloud = nodding_lidar_scan(
+            straight_stairs(), noise_sigma=noise, rng=np.random.default_rng(3)
+        )
+        cfg = ScanlineConfig(sigma_floor=floor)
+        idx, row, col, x, y, z, _ = valid_centred(
+            np.ascontiguousarray(cloud.points), cloud.shape[1]
+        )
+        st, en, m, sigma = extract_lines(
+            x, y, z, row, cfg.gap_distance, cfg.run_length, cfg.split_factor,
+            cfg.min_line_points, cfg.min_line_length, cfg.sigma_floor, cfg.max_split_rounds,
+        )  # fmt: skip
+        src, dst, down_ptr, nbr, ptr = neighbours(st, en, row, col, x, y, z, cfg.row_gap_distance)
+        grow_args = (cfg.grow_factor, cfg.offset_factor, cfg.min_plane_points)
+        grow_args += (cfg.min_plane_lines, cfg.max_grow_iterations)
+        tri = seeds(m, sigma, src, dst, down_ptr, cfg.seed_factor, cfg.sigma_floor)
+        label, num = grow(m, sigma, nbr, ptr, tri, *grow_args)
+        fused, num_fused = seed_and_grow(
+            m, sigma, src, dst, down_ptr, nbr, ptr, cfg.seed_factor, cfg.sigma_floor, *grow_args
+        )
+        assert num >= 3
+        assert num_fused == num
+        np.testing.assert_array_equal(fused, label, err_msg=f"noise {noise}, floor {floor}")

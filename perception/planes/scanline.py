@@ -73,7 +73,7 @@ from perception.planes.scanline_denoise import region_normals
 from perception.planes.scanline_lines import extract_lines_and_means, valid_centred
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import core_moments, merge, reassign, refine_points
-from perception.planes.scanline_regions import grow, neighbours, seeds
+from perception.planes.scanline_regions import neighbours, seed_and_grow
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -251,13 +251,16 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     if len(st) == 0:
         return empty()
     src, dst, down_ptr, nbr, ptr = neighbours(st, en, row, col, x, y, z, cfg.row_gap_distance)
-    tri = seeds(m, sigma, src, dst, down_ptr, cfg.seed_factor, cfg.sigma_floor)
-    label, num = grow(
+    label, num = seed_and_grow(  # grow(..., seeds(...), ...)
         m,
         sigma,
+        src,
+        dst,
+        down_ptr,
         nbr,
         ptr,
-        tri,
+        cfg.seed_factor,
+        cfg.sigma_floor,
         cfg.grow_factor,
         cfg.offset_factor,
         cfg.min_plane_points,

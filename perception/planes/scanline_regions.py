@@ -142,6 +142,23 @@ def _ordered(tri, key, minus_points, sigma_floor):
     stable sort by key, then an insertion sort by points within runs of equal keys (rare:
     keys are sigmas)."""
     floored, rest = _order_floored(key, minus_points, sigma_floor)
+    rest = _by_key(rest, key, minus_points)
+    nr = len(rest)
+    out = np.empty((tri.shape[0], 3), np.int64)
+    nf = len(floored)
+    for i in range(nf):
+        out[i, 0], out[i, 1], out[i, 2] = tri[floored[i], 0], tri[floored[i], 1], tri[floored[i], 2]
+    for i in range(nr):
+        j = rest[i]
+        out[nf + i, 0], out[nf + i, 1], out[nf + i, 2] = tri[j, 0], tri[j, 1], tri[j, 2]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _by_key(rest, key, minus_points):
+    """The seeds ``rest`` (ascending) by key, then by more points, then by index (the order
+    of ``np.lexsort``): one stable sort by key, then an insertion sort by points within runs
+    of equal keys (rare: keys are sigmas)."""
     nr = len(rest)
     rest = rest[argsort_positive(key[rest])]  # keys are sigmas > sigma_floor > 0
     for i in range(1, nr):
@@ -153,14 +170,7 @@ def _ordered(tri, key, minus_points, sigma_floor):
         ):
             rest[j - 1], rest[j] = rest[j], rest[j - 1]
             j -= 1
-    out = np.empty((tri.shape[0], 3), np.int64)
-    nf = len(floored)
-    for i in range(nf):
-        out[i, 0], out[i, 1], out[i, 2] = tri[floored[i], 0], tri[floored[i], 1], tri[floored[i], 2]
-    for i in range(nr):
-        j = rest[i]
-        out[nf + i, 0], out[nf + i, 1], out[nf + i, 2] = tri[j, 0], tri[j, 1], tri[j, 2]
-    return out
+    return rest
 
 
 @njit(cache=True, error_model="numpy")
@@ -271,6 +281,102 @@ def grow(
     Returns:
         (label per segment, -1 for none; number of regions).
     """
+    none, nothing = np.empty(0, np.int64), np.empty(0)
+    return _grow_seeds(
+        m,
+        sigma,
+        nbr,
+        ptr,
+        tri,
+        np.arange(tri.shape[0]),
+        none,
+        nothing,
+        nothing,
+        grow_factor,
+        offset_factor,
+        min_plane_points,
+        min_plane_lines,
+        max_grow_iterations,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def seed_and_grow(
+    m,
+    sigma,
+    src,
+    dst,
+    down_ptr,
+    nbr,
+    ptr,
+    seed_factor,
+    sigma_floor,
+    grow_factor,
+    offset_factor,
+    min_plane_points,
+    min_plane_lines,
+    max_grow_iterations,
+):
+    """:func:`grow` from :func:`seeds`, in one call: the same labels, with the seeds whose
+    sigma is not floored ordered only when still untried after the floored ones
+    (:func:`_grow_seeds`; on the bench sweeps about 100 of 900-1700).
+
+    Args:
+        m, sigma: As :func:`grow`.
+        src, dst, down_ptr, nbr, ptr: :func:`neighbours`.
+        seed_factor, sigma_floor, grow_factor, offset_factor, min_plane_points,
+        min_plane_lines, max_grow_iterations: The :class:`ScanlineConfig` fields.
+
+    Returns:
+        (label per segment, -1 for none; number of regions).
+    """
+    tri, key, minus_points = _seed_candidates(
+        m, sigma, src, dst, down_ptr, seed_factor, sigma_floor
+    )
+    floored, rest = _order_floored(key, minus_points, sigma_floor)
+    return _grow_seeds(
+        m,
+        sigma,
+        nbr,
+        ptr,
+        tri,
+        floored,
+        rest,
+        key,
+        minus_points,
+        grow_factor,
+        offset_factor,
+        min_plane_points,
+        min_plane_lines,
+        max_grow_iterations,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _grow_seeds(
+    m,
+    sigma,
+    nbr,
+    ptr,
+    tri,
+    first,
+    rest,
+    key,
+    minus_points,
+    grow_factor,
+    offset_factor,
+    min_plane_points,
+    min_plane_lines,
+    max_grow_iterations,
+):
+    """:func:`grow` from the seeds ``tri[first]`` in this order, then those of
+    ``tri[rest]`` (``rest`` ascending, overwritten) ordered as :func:`seeds` orders them by
+    ``key`` and ``minus_points`` (per row of ``tri``), of which only those whose three lines
+    are all untried after the first ones are ordered and tried: a seed with a tried line is
+    skipped whenever its turn comes, as lines never become untried (the same regions as
+    :func:`grow` on the fully ordered seeds, without ordering the thousand or so seeds the
+    first ones already covered).
+    """
     num_seg = m.shape[0]
     label = np.full(num_seg, -1, np.int64)
     tried = np.zeros(num_seg, np.bool_)
@@ -289,126 +395,137 @@ def grow(
     msum = np.empty(10)
     w = np.empty((2, 10))
     num = 0
-    for t in range(tri.shape[0]):
-        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
-        if tried[a] or tried[b] or tried[c]:
-            continue
-        members[0], members[1], members[2] = a, b, c
-        border[0], border[1], border[2] = a, b, c
-        nm, nb = 3, 3
-        for k in range(10):
-            msum[k] = (m[a, k] + m[b, k]) + m[c, k]
-        for _ in range(max_grow_iterations):
-            nx, ny, nz, off, _s = plane_of(msum)
-            plane_weights(nx, ny, nz, off, w)
-            use_offset = nm > 3  # a 3-line seed's plane is too uncertain for it
-            # passing(j): a seed line, or a free line within the growth limits.
-            ok_all = True
-            for i in range(nm):
-                j = members[i]
-                if j != a and j != b and j != c:
-                    if label[j] >= 0:
-                        ok_all = False
-                        break
-                    q, s = distance_sums(m, j, w)
-                    if q > lim0[j] or (use_offset and abs(s) > lim1[j]):
-                        ok_all = False
-                        break
-            stamp += 1
-            if ok_all:  # the region can only grow: continue from its border
+    seq = first
+    for phase in range(2):
+        if phase == 1:  # the rest: only seeds whose lines are all untried can still grow
+            nr = 0
+            for i in range(len(rest)):
+                t = rest[i]
+                if not (tried[tri[t, 0]] or tried[tri[t, 1]] or tried[tri[t, 2]]):
+                    rest[nr] = t
+                    nr += 1
+            seq = _by_key(rest[:nr], key, minus_points)
+        for i_seq in range(len(seq)):
+            t = seq[i_seq]
+            a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+            if tried[a] or tried[b] or tried[c]:
+                continue
+            members[0], members[1], members[2] = a, b, c
+            border[0], border[1], border[2] = a, b, c
+            nm, nb = 3, 3
+            for k in range(10):
+                msum[k] = (m[a, k] + m[b, k]) + m[c, k]
+            for _ in range(max_grow_iterations):
+                nx, ny, nz, off, _s = plane_of(msum)
+                plane_weights(nx, ny, nz, off, w)
+                use_offset = nm > 3  # a 3-line seed's plane is too uncertain for it
+                # passing(j): a seed line, or a free line within the growth limits.
+                ok_all = True
                 for i in range(nm):
-                    mark[members[i]] = stamp
-                top = nb
-                for i in range(nb):
-                    stack[i] = border[i]
-            else:  # restart from the seed
-                mark[a], mark[b], mark[c] = stamp, stamp, stamp
-                stack[0], stack[1], stack[2] = a, b, c
-                top = 3
-            nb, na = 0, 0
-            while top > 0:
-                top -= 1
-                i = stack[top]
-                outside = False
-                for p in range(ptr[i], ptr[i + 1]):
-                    j = nbr[p]
-                    if mark[j] == stamp:
-                        continue
-                    passing = label[j] < 0
-                    if passing:
+                    j = members[i]
+                    if j != a and j != b and j != c:
+                        if label[j] >= 0:
+                            ok_all = False
+                            break
                         q, s = distance_sums(m, j, w)
-                        passing = q <= lim0[j] and (not use_offset or abs(s) <= lim1[j])
-                    if passing:
-                        mark[j] = stamp
-                        stack[top] = j
-                        top += 1
-                        added[na] = j
-                        na += 1
-                    else:
-                        outside = True
-                if outside:
-                    border[nb] = i
-                    nb += 1
-            if ok_all:
-                changed = na
-                for i in range(na):
-                    members[nm + i] = added[i]
-                    for k in range(10):
-                        msum[k] += m[added[i], k]
-                nm += na
-            else:
-                for i in range(nm):
-                    was[members[i]] = stamp
-                common = 0
-                if was[a] == stamp:
-                    common += 1
-                if was[b] == stamp:
-                    common += 1
-                if was[c] == stamp:
-                    common += 1
-                for i in range(na):
-                    if was[added[i]] == stamp:
+                        if q > lim0[j] or (use_offset and abs(s) > lim1[j]):
+                            ok_all = False
+                            break
+                stamp += 1
+                if ok_all:  # the region can only grow: continue from its border
+                    for i in range(nm):
+                        mark[members[i]] = stamp
+                    top = nb
+                    for i in range(nb):
+                        stack[i] = border[i]
+                else:  # restart from the seed
+                    mark[a], mark[b], mark[c] = stamp, stamp, stamp
+                    stack[0], stack[1], stack[2] = a, b, c
+                    top = 3
+                nb, na = 0, 0
+                while top > 0:
+                    top -= 1
+                    i = stack[top]
+                    outside = False
+                    for p in range(ptr[i], ptr[i + 1]):
+                        j = nbr[p]
+                        if mark[j] == stamp:
+                            continue
+                        passing = label[j] < 0
+                        if passing:
+                            q, s = distance_sums(m, j, w)
+                            passing = q <= lim0[j] and (not use_offset or abs(s) <= lim1[j])
+                        if passing:
+                            mark[j] = stamp
+                            stack[top] = j
+                            top += 1
+                            added[na] = j
+                            na += 1
+                        else:
+                            outside = True
+                    if outside:
+                        border[nb] = i
+                        nb += 1
+                if ok_all:
+                    changed = na
+                    for i in range(na):
+                        members[nm + i] = added[i]
+                        for k in range(10):
+                            msum[k] += m[added[i], k]
+                    nm += na
+                else:
+                    for i in range(nm):
+                        was[members[i]] = stamp
+                    common = 0
+                    if was[a] == stamp:
                         common += 1
-                grown = 3 + na
-                changed = grown + nm - 2 * common
-                # The new members ascending: those marked with this stamp, found by a scan
-                # over their index range (a few times the members) instead of a sort.
-                lo, hi = min(a, min(b, c)), max(a, max(b, c))
-                for i in range(na):
-                    lo, hi = min(lo, added[i]), max(hi, added[i])
-                nm = 0
-                for j in range(lo, hi + 1):
-                    if mark[j] == stamp:
-                        members[nm] = j
-                        nm += 1
-                for k in range(10):
-                    msum[k] = 0.0
-                for i in range(nm):
+                    if was[b] == stamp:
+                        common += 1
+                    if was[c] == stamp:
+                        common += 1
+                    for i in range(na):
+                        if was[added[i]] == stamp:
+                            common += 1
+                    grown = 3 + na
+                    changed = grown + nm - 2 * common
+                    # The new members ascending: those marked with this stamp, found by a scan
+                    # over their index range (a few times the members) instead of a sort.
+                    lo, hi = min(a, min(b, c)), max(a, max(b, c))
+                    for i in range(na):
+                        lo, hi = min(lo, added[i]), max(hi, added[i])
+                    nm = 0
+                    for j in range(lo, hi + 1):
+                        if mark[j] == stamp:
+                            members[nm] = j
+                            nm += 1
                     for k in range(10):
-                        msum[k] += m[members[i], k]
-            # Converged when at most 1 % of the lines changed (boundary lines may flip).
-            if changed <= nm // 100:
-                break
-        points = 0.0
-        for i in range(nm):
-            tried[members[i]] = True
-            points += m[members[i], 0]
-        if points < min_plane_points:
-            continue
-        if nm >= min_plane_lines:
+                        msum[k] = 0.0
+                    for i in range(nm):
+                        for k in range(10):
+                            msum[k] += m[members[i], k]
+                # Converged when at most 1 % of the lines changed (boundary lines may flip).
+                if changed <= nm // 100:
+                    break
+            points = 0.0
             for i in range(nm):
-                label[members[i]] = num
-            num += 1
-        else:
-            start = small_ptr[num_small]
-            if start + nm > len(small):  # small regions may share lines: grow the buffer
-                bigger = np.empty(2 * len(small) + nm, np.int64)
-                bigger[:start] = small[:start]
-                small = bigger
-            for i in range(nm):
-                small[start + i] = members[i]
-            num_small += 1
-            small_ptr[num_small] = start + nm
+                tried[members[i]] = True
+                points += m[members[i], 0]
+            if points < min_plane_points:
+                continue
+            if nm >= min_plane_lines:
+                for i in range(nm):
+                    label[members[i]] = num
+                num += 1
+            else:
+                start = small_ptr[num_small]
+                if start + nm > len(small):  # small regions may share lines: grow the buffer
+                    bigger = np.empty(2 * len(small) + nm, np.int64)
+                    bigger[:start] = small[:start]
+                    small = bigger
+                for i in range(nm):
+                    small[start + i] = members[i]
+                num_small += 1
+                small_ptr[num_small] = start + nm
     for k in range(num_small):
         free = True
         for i in range(small_ptr[k], small_ptr[k + 1]):
