@@ -221,9 +221,15 @@ def _positive_definite(a, b, c, d, e, f, tau):
 
 
 @njit(cache=True, error_model="numpy")
-def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
+def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor, defer=False):
     """Seed triples (K, 3), their floored sigmas [m] and minus their point counts, in
-    enumeration order (see :func:`seeds`)."""
+    enumeration order (see :func:`seeds`).
+
+    With ``defer``, a triple whose sigma is clearly above the floor (``C - tau I`` positive
+    definite at ``tau = 1.000001 sigma_floor**2``, a margin far above the rounding of the
+    3x3 pivots and of the eigenvalue) is kept with key NaN, its sigma and its test against
+    the limit left to :func:`_seed_sigma` when it is still needed; all others as without.
+    """
     cnt = 0
     for k in range(len(src)):
         b = dst[k]
@@ -246,13 +252,32 @@ def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
                 # sigma < sigma_floor: passes (limit >= floor) with the floored key, no
                 # eigenvalue iterations needed.
                 s = 0.0
+            elif (
+                defer
+                and limit >= sigma_floor
+                and _positive_definite(ca, cb, cc, cd, ce, cf, floor2 * 1.000001)
+            ):
+                s = np.nan  # above the floor: sigma and test when needed (_seed_sigma)
             else:
                 s = np.sqrt(max(smallest_eigenvalue(ca, cb, cc, cd, ce, cf), 0.0))
-            if s <= limit:
+            if s <= limit or np.isnan(s):
                 tri[out, 0], tri[out, 1], tri[out, 2] = a, b, c
-                key[out], npts[out] = max(s, sigma_floor), -mw[0]
+                key[out], npts[out] = s if np.isnan(s) else max(s, sigma_floor), -mw[0]
                 out += 1
     return tri[:out], key[:out], npts[:out]
+
+
+@njit(cache=True, error_model="numpy")
+def _seed_sigma(m, sigma, a, b, c, seed_factor, sigma_floor):
+    """The floored sigma [m] of seed triple (a, b, c), as :func:`_seed_candidates` computes
+    it when the plane is not within the floor, or NaN when it fails its limit."""
+    mw = np.empty(10)
+    for t in range(10):
+        mw[t] = (m[a, t] + m[b, t]) + m[c, t]
+    limit = seed_factor * min(sigma[a], min(sigma[b], sigma[c]))
+    ca, cb, cc, cd, ce, cf, _, _, _ = covariance(mw)
+    s = np.sqrt(max(smallest_eigenvalue(ca, cb, cc, cd, ce, cf), 0.0))
+    return max(s, sigma_floor) if s <= limit else np.nan
 
 
 @njit(cache=True, error_model="numpy")
@@ -292,6 +317,8 @@ def grow(
         none,
         nothing,
         nothing,
+        1.0,
+        0.0,
         grow_factor,
         offset_factor,
         min_plane_points,
@@ -331,7 +358,7 @@ def seed_and_grow(
         (label per segment, -1 for none; number of regions).
     """
     tri, key, minus_points = _seed_candidates(
-        m, sigma, src, dst, down_ptr, seed_factor, sigma_floor
+        m, sigma, src, dst, down_ptr, seed_factor, sigma_floor, True
     )
     floored, rest = _order_floored(key, minus_points, sigma_floor)
     return _grow_seeds(
@@ -344,6 +371,8 @@ def seed_and_grow(
         rest,
         key,
         minus_points,
+        seed_factor,
+        sigma_floor,
         grow_factor,
         offset_factor,
         min_plane_points,
@@ -363,6 +392,8 @@ def _grow_seeds(
     rest,
     key,
     minus_points,
+    seed_factor,
+    sigma_floor,
     grow_factor,
     offset_factor,
     min_plane_points,
@@ -375,7 +406,9 @@ def _grow_seeds(
     are all untried after the first ones are ordered and tried: a seed with a tried line is
     skipped whenever its turn comes, as lines never become untried (the same regions as
     :func:`grow` on the fully ordered seeds, without ordering the thousand or so seeds the
-    first ones already covered).
+    first ones already covered). A NaN key in ``rest`` (:func:`_seed_candidates` with
+    ``defer``) is computed here by :func:`_seed_sigma` (``seed_factor``, ``sigma_floor``),
+    and the seed dropped when it fails its limit.
     """
     num_seg = m.shape[0]
     label = np.full(num_seg, -1, np.int64)
@@ -402,6 +435,12 @@ def _grow_seeds(
             for i in range(len(rest)):
                 t = rest[i]
                 if not (tried[tri[t, 0]] or tried[tri[t, 1]] or tried[tri[t, 2]]):
+                    if np.isnan(key[t]):  # deferred by _seed_candidates: now needed
+                        key[t] = _seed_sigma(
+                            m, sigma, tri[t, 0], tri[t, 1], tri[t, 2], seed_factor, sigma_floor
+                        )
+                        if np.isnan(key[t]):  # fails its limit: not a seed
+                            continue
                     rest[nr] = t
                     nr += 1
             seq = _by_key(rest[:nr], key, minus_points)
