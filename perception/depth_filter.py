@@ -309,7 +309,15 @@ def stereo_segmenter_config(method: str, *, focal_px: float = RIG_FOCAL_PX):
     (``line_mean_fits`` off): the line-mean fits model the lidar's range noise, which lies
     along the beam; on the filtered SGBM depth they tilted the risers (bench seed 0,
     `stereo/scanline`: perpendicular 5.08 deg with them, 4.22 without; depth 1.53 vs
-    1.37 cm; `stairclimb bench perception --methods scanline --sensors stereo`).
+    1.37 cm; `stairclimb bench perception --methods scanline --sensors stereo`). Its
+    reported planes take the normals of their regions eroded by one pixel
+    (``fit_erosion=1``, :mod:`perception.planes.scanline_erosion`), where the core keeps
+    2 cm of spread across the plane (``fit_erosion_min_extent``): SGBM's rounded creases
+    and nosings leaned the risers back by 2-7 deg (14 deg far away), which cut both
+    neighbouring treads short (same bench, 4 frames: depth 1.37 -> 1.02 cm,
+    perpendicular 4.22 -> 2.00 deg, parallel 0.42 -> 0.29 deg; 1.0-2.5 cm of
+    ``fit_erosion_min_extent`` gave 1.02-1.13 cm; without the spread test 1.40 cm, a
+    far riser's two-row core and tread strips seen at a grazing angle tilted).
 
     Args:
         method: Segmenter name (:data:`perception.planes.METHODS`).
@@ -327,7 +335,7 @@ def stereo_segmenter_config(method: str, *, focal_px: float = RIG_FOCAL_PX):
     if method == "scanline":
         from perception.planes.scanline import ScanlineConfig
 
-        return ScanlineConfig(line_mean_fits=False)
+        return ScanlineConfig(line_mean_fits=False, fit_erosion=1)
     return None
 
 

@@ -34,7 +34,9 @@ approaches for humanoids", Sec. IV:
    unlabelled points and segment ends join an image neighbour's plane when within that
    distance and nearer than to their own plane. The planes of the refinement and the
    reported ones are fitted through the lines' means along their directions, without the
-   range noise across each line (:mod:`~perception.planes.scanline_denoise`).
+   range noise across each line (:mod:`~perception.planes.scanline_denoise`); on stereo
+   depth (``fit_erosion``) they take the normals of their regions eroded by one pixel
+   (:mod:`~perception.planes.scanline_erosion`).
 
 Mostly line segments are touched, not points: each segment keeps its moment sums
 (count, sum of points, sum of outer products), so a plane fit of any union of segments is
@@ -70,6 +72,7 @@ from models.errors import ConfigError, PointCloudError
 from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
 from perception.planes.scanline_denoise import region_normals
+from perception.planes.scanline_erosion import eroded_normals
 from perception.planes.scanline_lines import extract_lines_and_means, valid_centred
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import core_moments, merge, reassign, refine_points
@@ -143,6 +146,16 @@ class ScanlineConfig:
     their directions, leaving out the scatter across each line, which is range noise (ours,
     :mod:`~perception.planes.scanline_denoise`); False: total least squares over all
     points."""
+    fit_erosion: int = 0
+    """Reported planes take the normal fitted to their pixels eroded by this many pixels
+    (4-neighbourhood of the organized image) where that core keeps ``min_plane_points / 2``
+    pixels and ``fit_erosion_min_extent`` of spread (ours, for stereo: SGBM rounds creases
+    and nosings, which tilts a riser fitted with its border pixels;
+    :mod:`~perception.planes.scanline_erosion`); needs ``line_mean_fits`` off; 0: all
+    points (the default)."""
+    fit_erosion_min_extent: float = 0.02
+    """The eroded core's standard deviation along the plane's narrower in-plane axis must
+    be at least this for its fit to be used [m] (ours; 2 cm: ~7 cm of a 12 cm riser)."""
     reassign_passes: int = 2
     """Rounds of reassignment, each with the planes (cores) of the previous round (ours)."""
     min_plane_points: int = 30
@@ -169,10 +182,16 @@ class ScanlineConfig:
             value = getattr(self, f.name)
             if f.name in positive and not value > 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a number > 0")
-            if f.name in ("min_line_length", "core_band") and not value >= 0:
+            if f.name in ("min_line_length", "core_band", "fit_erosion_min_extent") and not (
+                value >= 0
+            ):
                 raise ConfigError(f"scanline.{f.name}", value, "a length >= 0 m")
         if not isinstance(self.line_mean_fits, bool):
             raise ConfigError("scanline.line_mean_fits", self.line_mean_fits, "true or false")
+        if self.fit_erosion and self.line_mean_fits:
+            raise ConfigError(
+                "scanline.fit_erosion", self.fit_erosion, "0 while line_mean_fits is on"
+            )
         if self.reassign_by not in ("offset", "rms"):
             raise ConfigError("scanline.reassign_by", self.reassign_by, "'offset' or 'rms'")
         if not 0 < self.merge_angle_deg <= 180:
@@ -186,6 +205,7 @@ class ScanlineConfig:
             ("min_plane_lines", 3),
             ("max_grow_iterations", 1),
             ("border_passes", 0),
+            ("fit_erosion", 0),
             ("max_split_rounds", 1),
             ("core_min_lines", 2),
             ("reassign_passes", 1),
@@ -300,6 +320,17 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     )
     t3 = time.perf_counter()
     fitted = region_normals(mf, label, num) if cfg.line_mean_fits else None
+    if cfg.fit_erosion > 0:
+        fitted = eroded_normals(
+            pts,
+            idx,
+            lab,
+            num,
+            cloud.shape,
+            erosion=cfg.fit_erosion,
+            min_points=cfg.min_plane_points // 2,
+            min_extent=cfg.fit_erosion_min_extent,
+        )
     planes, labels = build_planes(
         pts, idx, lab, num, cloud.origins, cfg.min_plane_points, fitted=fitted
     )
