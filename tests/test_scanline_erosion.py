@@ -25,6 +25,53 @@ def test_eroded_labels_match_scipy_binary_erosion_per_label():
         assert np.all((out == -1) | (out == labels))
 
 
+def _numpy_eroded_fits(points, idx, lab, num, shape, erosion):
+    """Reference: erosion by eroded_labels, moments by numpy (count, covariance)."""
+    rows, cols = shape
+    image = np.full(rows * cols, -1, np.int64)
+    image[idx] = lab
+    core = eroded_labels(image.reshape(rows, cols), erosion).reshape(-1)
+    count, cov = np.zeros(num), np.zeros((num, 3, 3))
+    for k in range(num):
+        p = points[core == k]
+        count[k] = len(p)
+        if len(p):
+            d = p - p.mean(axis=0)
+            cov[k] = d.T @ d / len(p)
+    return count, cov
+
+
+def test_eroded_normals_match_numpy_reference_on_a_noisy_scan():
+    rng = np.random.default_rng(5)
+    cloud = nodding_lidar_scan(straight_stairs(5, 0.15, 0.3, 1.0), noise_sigma=0.005, rng=rng)
+    seg = segment(cloud, ScanlineConfig(line_mean_fits=False))
+    valid = np.flatnonzero(cloud.valid)
+    lab = seg.labels[valid].astype(np.int64)
+    num = len(seg.planes)
+    for erosion in (1, 2):
+        count, cov = _numpy_eroded_fits(cloud.points, valid, lab, num, cloud.shape, erosion)
+        assert (count > 50).sum() >= 5
+        for min_extent in (0.0, 0.02):
+            normals, use = eroded_normals(
+                cloud.points,
+                valid,
+                lab,
+                num,
+                cloud.shape,
+                erosion=erosion,
+                min_points=15,
+                min_extent=min_extent,
+            )
+            w, v = np.linalg.eigh(cov)
+            want = (count >= 15) & (np.sqrt(np.clip(w[:, 1], 0, None)) >= min_extent)
+            np.testing.assert_array_equal(use, want)
+            for k in np.flatnonzero(use):
+                # Same normal to 1e-9 (sign-free), from sums about a point of the label.
+                np.testing.assert_allclose(
+                    np.abs(normals[k] @ v[k, :, 0]), 1.0, atol=1e-9, err_msg=f"label {k}"
+                )
+
+
 def _riser_grid(rows: int, cols: int, rounding: float):
     """A vertical riser x = 1 m as an organized (rows, cols) grid, z from 0 to 0.12 m, its
     top row bent back and its bottom row forward by ``rounding`` [m] (SGBM's rounding)."""

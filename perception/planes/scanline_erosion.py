@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from perception.planes.scanline_fit import njit
+
 
 def eroded_labels(labels: np.ndarray, erosion: int) -> np.ndarray:
     """Labels of an organized image eroded ``erosion`` times in the 4-neighbourhood.
@@ -53,6 +55,69 @@ def eroded_labels(labels: np.ndarray, erosion: int) -> np.ndarray:
             keep &= pad[dr : dr + rows, dc : dc + cols] == out
         out = np.where(keep, out, -1)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def core_moments(points, image, rows, cols, num):
+    """Count, mean and covariance of each label's pixels that survive one more round of
+    4-neighbourhood erosion of ``image``.
+
+    Args:
+        points: Cloud points (rows * cols, 3) [m], row-major.
+        image: Labels (rows * cols,) int64, negative for none.
+        rows, cols: Image shape.
+        num: Number of labels.
+
+    Returns:
+        (count (num,), mean (num, 3) [m], covariance (num, 3, 3) [m^2]); the sums are
+        taken about each label's first surviving point (no cancellation far from the
+        origin).
+    """
+    count = np.zeros(num)
+    ref = np.zeros((num, 3))
+    s1 = np.zeros((num, 3))
+    s2 = np.zeros((num, 3, 3))
+    for r in range(1, rows - 1):  # border pixels never survive (outside = no label)
+        for c in range(1, cols - 1):
+            i = r * cols + c
+            k = image[i]
+            if k < 0:
+                continue
+            if image[i - 1] != k or image[i + 1] != k:
+                continue
+            if image[i - cols] != k or image[i + cols] != k:
+                continue
+            if count[k] == 0:
+                for a in range(3):
+                    ref[k, a] = points[i, a]
+            count[k] += 1
+            d0 = points[i, 0] - ref[k, 0]
+            d1 = points[i, 1] - ref[k, 1]
+            d2 = points[i, 2] - ref[k, 2]
+            s1[k, 0] += d0
+            s1[k, 1] += d1
+            s1[k, 2] += d2
+            s2[k, 0, 0] += d0 * d0
+            s2[k, 0, 1] += d0 * d1
+            s2[k, 0, 2] += d0 * d2
+            s2[k, 1, 1] += d1 * d1
+            s2[k, 1, 2] += d1 * d2
+            s2[k, 2, 2] += d2 * d2
+    mean = np.zeros((num, 3))
+    cov = np.zeros((num, 3, 3))
+    for k in range(num):
+        n = count[k]
+        if n == 0:
+            continue
+        m0, m1, m2 = s1[k, 0] / n, s1[k, 1] / n, s1[k, 2] / n
+        mean[k, 0], mean[k, 1], mean[k, 2] = ref[k, 0] + m0, ref[k, 1] + m1, ref[k, 2] + m2
+        m = (m0, m1, m2)
+        for a in range(3):
+            for b in range(a, 3):
+                v = s2[k, a, b] / n - m[a] * m[b]
+                cov[k, a, b] = v
+                cov[k, b, a] = v
+    return count, mean, cov
 
 
 def eroded_normals(
@@ -87,24 +152,15 @@ def eroded_normals(
     rows, cols = shape
     image = np.full(rows * cols, -1, np.int64)
     image[idx] = lab
-    core = eroded_labels(image.reshape(rows, cols), erosion).reshape(-1)
-    members = np.flatnonzero(core >= 0)
-    k = core[members]
-    p = points[members]
-    count = np.bincount(k, minlength=num).astype(np.float64)
-    safe = np.maximum(count, 1.0)
-    mean = np.stack([np.bincount(k, p[:, i], minlength=num) for i in range(3)], 1) / safe[:, None]
-    d = p - mean[k]
-    cov = np.empty((num, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(k, d[:, i] * d[:, j], minlength=num)
-    cov /= safe[:, None, None]
-    eigvals, eigvecs = np.linalg.eigh(cov)
+    if erosion > 1:  # all rounds but the last here, the last in the kernel
+        image = eroded_labels(image.reshape(rows, cols), erosion - 1).reshape(-1)
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    count, _, cov = core_moments(pts, image, rows, cols, num)
+    eigvals, eigvecs = np.linalg.eigh(cov)  # LAPACK's, batched (as build_planes)
     normals = np.ascontiguousarray(eigvecs[:, :, 0])
     spread = np.sqrt(np.clip(eigvals[:, 1], 0.0, None))
     use = (count >= max(min_points, 3)) & (spread >= min_extent)
     return normals, use
 
 
-__all__ = ["eroded_labels", "eroded_normals"]
+__all__ = ["core_moments", "eroded_labels", "eroded_normals"]
