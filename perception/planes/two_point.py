@@ -37,9 +37,9 @@ labels are unchanged). Organization is ignored, so unorganized clouds and clouds
 from several viewpoints work alike.
 
 Speed (ours): directions, slices, clusters and merging run on a random subset of at most
-``segment_max_points`` points; only the final reassignment (and the second merge) use every
-point (the reassignment labels them against the
-planes found, with their local orientation from the subset). The loops (each slicing pass,
+``segment_max_points`` points; only the final reassignment and the second merge use every
+point (the reassignment labels them against the planes found, with their local
+orientation from the subset). The loops (each slicing pass,
 the local orientation, the merge adjacency, the reassignment, RANSAC scoring and
 supporters, the neighbour search of V on a grid of 7 cm cells instead of a KD-tree) are
 numba kernels (:mod:`~perception.planes.two_point_slice_kernels`,
