@@ -27,6 +27,10 @@ from perception.stairs_kernels import (
     support_gaps,
 )
 
+_SMALL_MERGE = 3
+"""Levels merged from at most this many planes average them in Python floats (the same
+sums as numpy's, :func:`_small_mean`)."""
+
 _KERNEL_HULL_MAX = 64
 """Dented outlines with at most this many vertices are hulled in the compiled batch (by
 the monotone chain, as :func:`convex_hull_xy` does them); larger ones by Qhull."""
@@ -80,6 +84,9 @@ class Level:
             px, py, pz = p.centroid.tolist()
             self._poly, self._planes = p.polygon[:, :2], None
             self.weight = len(p.inliers)
+        elif len(planes) <= _SMALL_MERGE and (small := _small_mean(planes)) is not None:
+            (nx, ny, nz), (px, py, pz), self.weight = small
+            self._poly, self._planes = None, planes
         else:
             w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
             n = w @ np.array([p.normal for p in planes])
@@ -127,6 +134,29 @@ class Level:
         """Height of the level's plane above one xy point [m]."""
         n = self.normal
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
+
+
+def _small_mean(planes: list[Plane]) -> tuple | None:
+    """The weighted normal, point and weight of :class:`Level`'s merge for a few planes,
+    in Python floats, as numpy computes them there (about 20 us less): matmul's gemv adds
+    up to three products left to right from 0.0 (OpenBLAS's tail loop, as numpy is built
+    here), dot the squares likewise; the weight sum is exact (integers).
+    tests/test_stairs_kernels.py checks it against numpy. None when the normals cancel
+    (numpy's 0 / 0 is left to numpy)."""
+    counts = [len(p.inliers) or 1 for p in planes]  # at least 1
+    sx = sy = sz = cx = cy = cz = 0.0
+    for c, p in zip(counts, planes, strict=True):
+        w = float(c)
+        a, b, d = p.normal.tolist()
+        sx, sy, sz = sx + a * w, sy + b * w, sz + d * w
+        a, b, d = p.centroid.tolist()
+        cx, cy, cz = cx + a * w, cy + b * w, cz + d * w
+    norm = math.sqrt(0.0 + sx * sx + sy * sy + sz * sz)
+    if norm == 0.0:
+        return None
+    weight = sum(counts)
+    w_sum = float(weight)
+    return (sx / norm, sy / norm, sz / norm), (cx / w_sum, cy / w_sum, cz / w_sum), weight
 
 
 def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:

@@ -455,3 +455,47 @@ def test_float_mod_equals_python_modulo():
     for x in xs:
         got, want = _float_mod(x, two_pi), x % two_pi
         assert np.float64(got).tobytes() == np.float64(want).tobytes(), (x, got, want)
+
+
+def test_small_merged_level_equals_the_numpy_weighted_mean():
+    """A level merged from two or three planes averages them in Python floats; its normal,
+    point, offset and weight equal the numpy expressions of the larger merges bit for bit
+    (random planes, some with no inliers, signed zeros and axis-aligned normals)."""
+    import math
+    from types import SimpleNamespace
+
+    from perception.stairs_outline import Level
+
+    rng = np.random.default_rng(11)
+
+    def reference(planes):
+        w = np.array([len(p.inliers) or 1 for p in planes], float)
+        n = w @ np.array([p.normal for p in planes])
+        normal = (n / math.sqrt(n.dot(n))).tolist()
+        point = (w @ np.array([p.centroid for p in planes]) / np.add.reduce(w)).tolist()
+        if normal[2] < 0:
+            normal = [-v for v in normal]
+        offset = normal[0] * point[0] + normal[1] * point[1] + normal[2] * point[2]
+        return normal, point, offset, int(np.add.reduce(w))
+
+    def bits(values):
+        return np.array(values, float).tobytes()
+
+    for trial in range(3000):
+        planes = []
+        for _ in range(2 + trial % 2):
+            normal = rng.normal(size=3) * [0.05, 0.05, 1.0]
+            if trial % 5 == 0:
+                normal = np.array([0.0, -0.0, rng.choice([-1.0, 1.0])])
+            normal /= np.linalg.norm(normal)
+            centroid = rng.normal(size=3) * [2.0, 2.0, 0.5]
+            if trial % 7 == 0:
+                centroid[rng.integers(3)] = -0.0
+            inliers = np.arange(int(rng.choice([0, rng.integers(1, 20000)])))
+            planes.append(SimpleNamespace(normal=normal, centroid=centroid, inliers=inliers))
+        with np.errstate(invalid="ignore"):  # opposite normals of equal weight: 0 / 0
+            lv = Level(planes)
+            normal, point, offset, weight = reference(planes)
+        assert bits(lv.normal) == bits(normal), trial
+        assert bits([*lv.cxy, lv.z]) == bits(point), trial
+        assert bits([lv.offset]) == bits([offset]) and lv.weight == weight, trial
