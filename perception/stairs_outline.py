@@ -27,9 +27,9 @@ from perception.stairs_kernels import (
     support_gaps,
 )
 
-_SMALL_MERGE = 3
+_PYTHON_MERGE_MAX = 64
 """Levels merged from at most this many planes average them in Python floats (the same
-sums as numpy's, :func:`_small_mean`)."""
+sums as numpy's, :func:`_weighted_mean`); larger merges by numpy."""
 
 _KERNEL_HULL_MAX = 64
 """Dented outlines with at most this many vertices are hulled in the compiled batch (by
@@ -84,8 +84,8 @@ class Level:
             px, py, pz = p.centroid.tolist()
             self._poly, self._planes = p.polygon[:, :2], None
             self.weight = len(p.inliers)
-        elif len(planes) <= _SMALL_MERGE and (small := _small_mean(planes)) is not None:
-            (nx, ny, nz), (px, py, pz), self.weight = small
+        elif len(planes) <= _PYTHON_MERGE_MAX and (mean := _weighted_mean(planes)) is not None:
+            (nx, ny, nz), (px, py, pz), self.weight = mean
             self._poly, self._planes = None, planes
         else:
             w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
@@ -136,21 +136,36 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def _small_mean(planes: list[Plane]) -> tuple | None:
-    """The weighted normal, point and weight of :class:`Level`'s merge for a few planes,
-    in Python floats, as numpy computes them there (about 20 us less): matmul's gemv adds
-    up to three products left to right from 0.0 (OpenBLAS's tail loop, as numpy is built
-    here), dot the squares likewise; the weight sum is exact (integers).
-    tests/test_stairs_kernels.py checks it against numpy. None when the normals cancel
-    (numpy's 0 / 0 is left to numpy)."""
+def _weighted_mean(planes: list[Plane]) -> tuple | None:
+    """The inlier-weighted normal, point and weight of :class:`Level`'s merge, in Python
+    floats, as numpy computes ``w @ normals``, ``n.dot(n)`` and ``w @ centroids / w.sum()``
+    there (k up to ``_PYTHON_MERGE_MAX`` planes; numpy's per-call overhead made a merge of
+    two planes cost about 24 us): matmul's gemv is OpenBLAS's dgemv_n tail for three rows
+    (as numpy is built here, OpenBLAS 0.3.30): per block of four planes two pair sums
+    ``a0 w0 + a1 w1`` and ``a2 w2 + a3 w3`` added in turn, then the rest one by one, all
+    from 0.0; dot adds the three squares left to right; the weight sum is exact (integers).
+    tests/test_stairs_kernels.py checks all of it against numpy. None when the normals
+    cancel (numpy's 0 / 0 is left to numpy)."""
     counts = [len(p.inliers) or 1 for p in planes]  # at least 1
+    ws = [float(c) for c in counts]
+    ns = [p.normal.tolist() for p in planes]
+    cs = [p.centroid.tolist() for p in planes]
+    k = len(planes)
     sx = sy = sz = cx = cy = cz = 0.0
-    for c, p in zip(counts, planes, strict=True):
-        w = float(c)
-        a, b, d = p.normal.tolist()
+    i = 0
+    while i + 4 <= k:
+        w0, w1, w2, w3 = ws[i : i + 4]
+        (a0, b0, d0), (a1, b1, d1), (a2, b2, d2), (a3, b3, d3) = ns[i : i + 4]
+        sx, sy, sz = sx + (a0 * w0 + a1 * w1), sy + (b0 * w0 + b1 * w1), sz + (d0 * w0 + d1 * w1)
+        sx, sy, sz = sx + (a2 * w2 + a3 * w3), sy + (b2 * w2 + b3 * w3), sz + (d2 * w2 + d3 * w3)
+        (a0, b0, d0), (a1, b1, d1), (a2, b2, d2), (a3, b3, d3) = cs[i : i + 4]
+        cx, cy, cz = cx + (a0 * w0 + a1 * w1), cy + (b0 * w0 + b1 * w1), cz + (d0 * w0 + d1 * w1)
+        cx, cy, cz = cx + (a2 * w2 + a3 * w3), cy + (b2 * w2 + b3 * w3), cz + (d2 * w2 + d3 * w3)
+        i += 4
+    for j in range(i, k):
+        w, (a, b, d), (e, f, g) = ws[j], ns[j], cs[j]
         sx, sy, sz = sx + a * w, sy + b * w, sz + d * w
-        a, b, d = p.centroid.tolist()
-        cx, cy, cz = cx + a * w, cy + b * w, cz + d * w
+        cx, cy, cz = cx + e * w, cy + f * w, cz + g * w
     norm = math.sqrt(0.0 + sx * sx + sy * sy + sz * sz)
     if norm == 0.0:
         return None

@@ -457,10 +457,10 @@ def test_float_mod_equals_python_modulo():
         assert np.float64(got).tobytes() == np.float64(want).tobytes(), (x, got, want)
 
 
-def test_small_merged_level_equals_the_numpy_weighted_mean():
-    """A level merged from two or three planes averages them in Python floats; its normal,
+def test_merged_level_equals_the_numpy_weighted_mean():
+    """A level merged from up to 64 planes averages them in Python floats; its normal,
     point, offset and weight equal the numpy expressions of the larger merges bit for bit
-    (random planes, some with no inliers, signed zeros and axis-aligned normals)."""
+    (2 to 40 random planes, some with no inliers, signed zeros, axis-aligned normals)."""
     import math
     from types import SimpleNamespace
 
@@ -483,7 +483,7 @@ def test_small_merged_level_equals_the_numpy_weighted_mean():
 
     for trial in range(3000):
         planes = []
-        for _ in range(2 + trial % 2):
+        for _ in range(2 + trial % 2 if trial % 3 else int(rng.integers(2, 41))):
             normal = rng.normal(size=3) * [0.05, 0.05, 1.0]
             if trial % 5 == 0:
                 normal = np.array([0.0, -0.0, rng.choice([-1.0, 1.0])])
