@@ -271,23 +271,42 @@ def planes_from_arrays(
     ``members[bounds[k]:bounds[k + 1]]``, its polygon ``polygons[vb[k]:vb[k + 1]]``; its
     normal, centroid and eigenvalues are row views of ``normals``, ``centroids`` and
     ``eigvals``)."""
-    b, v, off, r = bounds.tolist(), vb.tolist(), offsets.tolist(), rms.tolist()
-    rows = zip(list(normals), list(centroids), list(eigvals), strict=True)
+    b, v = bounds.tolist(), vb.tolist()
+    inliers = [members[i:j] for i, j in zip(b[:-1], b[1:], strict=True)]
+    outlines = [polygons[i:j] for i, j in zip(v[:-1], v[1:], strict=True)]
+    rows = zip(
+        list(normals),
+        offsets.tolist(),
+        inliers,
+        list(centroids),
+        list(eigvals),
+        rms.tolist(),
+        outlines,
+        strict=True,
+    )
+    if not _FAST_PLANES:
+        return [
+            Plane(normal=n, offset=o, inliers=i, centroid=c, eigenvalues=e, rms=r, polygon=p)
+            for n, o, i, c, e, r, p in rows
+        ]
+    # What the frozen __init__ does, without its per-field setattr: the instance dict in
+    # one assignment.
+    new, set_attr = object.__new__, object.__setattr__
     planes = []
-    for k, (n, c, e) in enumerate(rows):
-        fields = {
-            "normal": n,
-            "offset": off[k],
-            "inliers": members[b[k] : b[k + 1]],
-            "centroid": c,
-            "eigenvalues": e,
-            "rms": r[k],
-            "polygon": polygons[v[k] : v[k + 1]],
-        }
-        if _FAST_PLANES:  # what the frozen __init__ does, without its per-field setattr
-            plane = object.__new__(Plane)
-            plane.__dict__.update(fields)
-        else:
-            plane = Plane(**fields)
+    for n, o, i, c, e, r, p in rows:
+        plane = new(Plane)
+        set_attr(
+            plane,
+            "__dict__",
+            {
+                "normal": n,
+                "offset": o,
+                "inliers": i,
+                "centroid": c,
+                "eigenvalues": e,
+                "rms": r,
+                "polygon": p,
+            },
+        )
         planes.append(plane)
     return planes
