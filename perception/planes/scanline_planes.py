@@ -129,15 +129,17 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
         covs[k, 0, 0], covs[k, 0, 1], covs[k, 0, 2] = sxx / n, sxy / n, sxz / n
         covs[k, 1, 0], covs[k, 1, 1], covs[k, 1, 2] = sxy / n, syy / n, syz / n
         covs[k, 2, 0], covs[k, 2, 1], covs[k, 2, 2] = sxz / n, syz / n, szz / n
-        if origins.shape[0] > 0:
+        if origins.shape[0] > 0:  # sums in registers (the same additions in the same order)
             step = max(1, n // 64)
             vn = 0
+            ox = oy = oz = 0.0
             for t in range(bounds[k], bounds[k + 1], step):
-                for a in range(3):
-                    views[k, a] += origins[members[t], a]
+                i = members[t]
+                ox += origins[i, 0]
+                oy += origins[i, 1]
+                oz += origins[i, 2]
                 vn += 1
-            for a in range(3):
-                views[k, a] /= vn
+            views[k, 0], views[k, 1], views[k, 2] = ox / vn, oy / vn, oz / vn
     return members, bounds, centroids, covs, views, labels, X, Y, Z
 
 
