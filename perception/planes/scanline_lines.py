@@ -417,5 +417,7 @@ def extract_lines_and_means(
             stack[top, 0], stack[top, 1], stack[top, 2] = k + 1, e, depth + 1
             stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2] = s, k + 1, depth + 1
             top += 2
-    mf = mf_out[:out].copy() if line_mean else mf_out
-    return st_out[:out].copy(), en_out[:out].copy(), m_out[:out].copy(), sig_out[:out].copy(), mf
+    # Views of the first rows, not copies (the buffers, sized for the most segments
+    # possible, live as long as the results).
+    mf = mf_out[:out] if line_mean else mf_out
+    return st_out[:out], en_out[:out], m_out[:out], sig_out[:out], mf
