@@ -48,15 +48,15 @@ class Riser:
         "bottom",
     )
 
-    def __init__(self, plane: Plane, normal: list, z: list, t: tuple, top: tuple, bottom: tuple):
-        nx, ny, nz = normal  # plane.normal.tolist()
-        h = math.hypot(nx, ny)
-        self.normal = (nx, ny, nz)
+    def __init__(self, plane: Plane, normal: list, n_xy: tuple, z: list, t: tuple, top, bottom):
+        """``normal``: ``plane.normal.tolist()``; ``n_xy``: its xy part over Python's
+        ``math.hypot`` of it; ``z``: the polygon's lowest and highest vertex height [m];
+        ``t``, ``top``, ``bottom``: extents along the line (see the class) [m]."""
+        self.normal = tuple(normal)
         self.offset = float(plane.offset)
-        self.n_xy = (nx / h, ny / h)
-        cx, cy, cz = plane.centroid.tolist()
-        self.centroid = (cx, cy, cz)
-        self.c_xy = self.n_xy[0] * cx + self.n_xy[1] * cy
+        self.n_xy = n_xy
+        cx, cy, cz = self.centroid = tuple(plane.centroid.tolist())
+        self.c_xy = n_xy[0] * cx + n_xy[1] * cy
         self.zmin, self.zmax = z
         self.width = t[1] - t[0]
         self.top, self.bottom = top, bottom
@@ -108,10 +108,11 @@ def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -
     ).tolist()
     zs = z.tolist()
     out = []
-    for k, normal, (t0, t1, a0, a1, b0, b1) in zip(kept, normals, ext, strict=True):
+    for k, normal, x, y, (t0, t1, a0, a1, b0, b1) in zip(kept, normals, px, py, ext, strict=True):
         if t1 - t0 < cfg.min_riser_width:
             continue
-        out.append(Riser(vertical[k], normal, zs[k], (t0, t1), (a0, a1), (b0, b1)))
+        # n_xy = (nx / h, ny / h) = (py, -px): the negation is exact
+        out.append(Riser(vertical[k], normal, (y, -x), zs[k], (t0, t1), (a0, a1), (b0, b1)))
     return out
 
 
