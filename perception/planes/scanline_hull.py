@@ -228,13 +228,13 @@ def _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out
             & (a6 * u + b6 * v > c6)
             & (a7 * u + b7 * v > c7)
         )
-    # The survivors' projections.
+    # The survivors' projections, gathered without branches (each point is written at
+    # slot nk, which only a survivor keeps; keep and uv have room for all n points).
     nk = 0
     for t in range(n):
-        if not inside[t]:
-            keep[nk] = t
-            uv[nk, 0], uv[nk, 1] = U[t], V[t]
-            nk += 1
+        keep[nk] = t
+        uv[nk, 0], uv[nk, 1] = U[t], V[t]
+        nk += np.int64(not inside[t])
     if edges >= 3:
         nk = _quickhull_step(uv, keep, nk, ou, ov, margin, work[3:])
     # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v).
