@@ -29,7 +29,8 @@ from perception.stairs_kernels import (
 
 _PYTHON_MERGE_MAX = 64
 """Levels merged from at most this many planes average them in Python floats (the same
-sums as numpy's, :func:`_weighted_mean`); larger merges by numpy."""
+sums as numpy's, :func:`_weighted_mean`); larger merges by numpy. Set to 1 (numpy for
+every merge) at import when this numpy's sums differ (:func:`_numpy_sums_as_ours`)."""
 
 _KERNEL_HULL_MAX = 64
 """Dented outlines with at most this many vertices are hulled in the compiled batch (by
@@ -88,13 +89,8 @@ class Level:
             (nx, ny, nz), (px, py, pz), self.weight = mean
             self._poly, self._planes = None, planes
         else:
-            w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
-            n = w @ np.array([p.normal for p in planes])
-            nx, ny, nz = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
-            w_sum = np.add.reduce(w)  # what w.sum() reduces with, taken once
-            px, py, pz = (w @ np.array([p.centroid for p in planes]) / w_sum).tolist()
+            (nx, ny, nz), (px, py, pz), self.weight = _numpy_mean(planes)
             self._poly, self._planes = None, planes
-            self.weight = int(w_sum)
         if nz < 0:
             nx, ny, nz = -nx, -ny, -nz
         self.normal = [nx, ny, nz]
@@ -172,6 +168,47 @@ def _weighted_mean(planes: list[Plane]) -> tuple | None:
     weight = sum(counts)
     w_sum = float(weight)
     return (sx / norm, sy / norm, sz / norm), (cx / w_sum, cy / w_sum, cz / w_sum), weight
+
+
+def _numpy_mean(planes: list) -> tuple:
+    """:class:`Level`'s merge by numpy (its branch for larger merges): the inlier-weighted
+    normal (unit), point [m] and weight, as Python floats and an int."""
+    w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
+    n = w @ np.array([p.normal for p in planes])
+    normal = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
+    w_sum = np.add.reduce(w)  # what w.sum() reduces with, taken once
+    point = (w @ np.array([p.centroid for p in planes]) / w_sum).tolist()
+    return normal, point, int(w_sum)
+
+
+class _Sample:
+    __slots__ = ("normal", "centroid", "inliers")
+
+    def __init__(self, normal, centroid, count):
+        self.normal, self.centroid, self.inliers = normal, centroid, range(count)
+
+
+def _numpy_sums_as_ours() -> bool:
+    """Whether :func:`_weighted_mean` gives numpy's bits here, on one random merge of each
+    size 2 .. 40 (a BLAS summing in another order differs on most of them); about 5 ms."""
+    rng = np.random.default_rng(0)
+    normals = rng.normal(size=(41, 40, 3)) * [0.05, 0.05, 1.0]
+    normals /= np.sqrt((normals * normals).sum(axis=2))[:, :, None]
+    centroids = rng.normal(size=(41, 40, 3))
+    counts = rng.integers(0, 20000, (41, 40)).tolist()
+    for k in range(2, 41):
+        planes = [_Sample(normals[k, i], centroids[k, i], counts[k][i]) for i in range(k)]
+        ours = _weighted_mean(planes)
+        normal, point, weight = _numpy_mean(planes)
+        if ours is None or ours[2] != weight:
+            return False
+        if np.array([*ours[0], *ours[1]]).tobytes() != np.array([*normal, *point]).tobytes():
+            return False
+    return True
+
+
+if not _numpy_sums_as_ours():  # pragma: no cover - another BLAS: numpy for every merge
+    _PYTHON_MERGE_MAX = 1
 
 
 def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:

@@ -457,15 +457,20 @@ def test_float_mod_equals_python_modulo():
         assert np.float64(got).tobytes() == np.float64(want).tobytes(), (x, got, want)
 
 
-def test_merged_level_equals_the_numpy_weighted_mean():
+def test_merged_level_equals_the_numpy_weighted_mean(monkeypatch):
     """A level merged from up to 64 planes averages them in Python floats; its normal,
     point, offset and weight equal the numpy expressions of the larger merges bit for bit
     (2 to 40 random planes, some with no inliers, signed zeros, axis-aligned normals)."""
     import math
     from types import SimpleNamespace
 
+    from perception import stairs_outline
     from perception.stairs_outline import Level
 
+    # The Python sums are used only where they give numpy's bits (with the OpenBLAS numpy
+    # ships here they do); elsewhere numpy averages every merge.
+    expected = 64 if stairs_outline._numpy_sums_as_ours() else 1
+    assert stairs_outline._PYTHON_MERGE_MAX == expected
     rng = np.random.default_rng(11)
 
     def reference(planes):
@@ -499,3 +504,9 @@ def test_merged_level_equals_the_numpy_weighted_mean():
         assert bits(lv.normal) == bits(normal), trial
         assert bits([*lv.cxy, lv.z]) == bits(point), trial
         assert bits([lv.offset]) == bits([offset]) and lv.weight == weight, trial
+        if trial % 100 == 0:  # the numpy branch itself (another BLAS) gives the same
+            monkeypatch.setattr(stairs_outline, "_PYTHON_MERGE_MAX", 1)
+            with np.errstate(invalid="ignore"):
+                lv = Level(planes)
+            monkeypatch.undo()
+            assert bits([*lv.normal, *lv.cxy, lv.z, lv.offset]) == bits([*normal, *point, offset])
