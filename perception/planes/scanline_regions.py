@@ -267,6 +267,53 @@ def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor, def
     return tri[:out], key[:out], npts[:out]
 
 
+_FLOORED, _REST, _DROP = 0, 1, 2
+
+
+@njit(cache=True, error_model="numpy")
+def _seed_triples(m, src, dst, down_ptr):
+    """All candidate seed triples a - b - c (K, 3) in enumeration order (as
+    :func:`_seed_candidates` enumerates them) and minus their point counts."""
+    cnt = 0
+    for k in range(len(src)):
+        b = dst[k]
+        cnt += down_ptr[b + 1] - down_ptr[b]
+    tri = np.empty((cnt, 3), np.int64)
+    npts = np.empty(cnt)
+    out = 0
+    for k in range(len(src)):
+        a, b = src[k], dst[k]
+        for q in range(down_ptr[b], down_ptr[b + 1]):
+            c = dst[q]
+            tri[out, 0], tri[out, 1], tri[out, 2] = a, b, c
+            npts[out] = -((m[a, 0] + m[b, 0]) + m[c, 0])
+            out += 1
+    return tri, npts
+
+
+@njit(cache=True, error_model="numpy")
+def _classify(m, sigma, a, b, c, seed_factor, sigma_floor):
+    """(kind, key) of seed triple (a, b, c) as :func:`_seed_candidates` with ``defer``
+    decides it: ``_FLOORED`` (key ``sigma_floor``), ``_REST`` with its floored sigma [m]
+    or NaN (clearly above the floor: computed later by :func:`_seed_sigma`), or
+    ``_DROP`` (fails its limit); the same operations."""
+    mw = np.empty(10)
+    for t in range(10):
+        mw[t] = (m[a, t] + m[b, t]) + m[c, t]
+    limit = seed_factor * min(sigma[a], min(sigma[b], sigma[c]))
+    floor2 = sigma_floor * sigma_floor
+    ca, cb, cc, cd, ce, cf, _, _, _ = covariance(mw)
+    if limit >= sigma_floor and not _positive_definite(ca, cb, cc, cd, ce, cf, floor2):
+        return _FLOORED, sigma_floor
+    if limit >= sigma_floor and _positive_definite(ca, cb, cc, cd, ce, cf, floor2 * 1.000001):
+        return _REST, np.nan
+    s = np.sqrt(max(smallest_eigenvalue(ca, cb, cc, cd, ce, cf), 0.0))
+    if not s <= limit:
+        return _DROP, np.nan
+    key = max(s, sigma_floor)
+    return (_FLOORED if key == sigma_floor else _REST), key
+
+
 @njit(cache=True, error_model="numpy")
 def _seed_sigma(m, sigma, a, b, c, seed_factor, sigma_floor):
     """The floored sigma [m] of seed triple (a, b, c), as :func:`_seed_candidates` computes
@@ -357,18 +404,17 @@ def seed_and_grow(
     Returns:
         (label per segment, -1 for none; number of regions).
     """
-    tri, key, minus_points = _seed_candidates(
-        m, sigma, src, dst, down_ptr, seed_factor, sigma_floor, True
-    )
-    floored, rest = _order_floored(key, minus_points, sigma_floor)
+    tri, minus_points = _seed_triples(m, src, dst, down_ptr)
+    key = np.full(len(tri), sigma_floor)
+    by_points, _ = _order_floored(key, minus_points, sigma_floor)  # all: by points, index
     return _grow_seeds(
         m,
         sigma,
         nbr,
         ptr,
         tri,
-        floored,
-        rest,
+        by_points,
+        np.empty(len(tri), np.int64),
         key,
         minus_points,
         seed_factor,
@@ -378,6 +424,7 @@ def seed_and_grow(
         min_plane_points,
         min_plane_lines,
         max_grow_iterations,
+        True,
     )
 
 
@@ -399,6 +446,7 @@ def _grow_seeds(
     min_plane_points,
     min_plane_lines,
     max_grow_iterations,
+    lazy=False,
 ):
     """:func:`grow` from the seeds ``tri[first]`` in this order, then those of
     ``tri[rest]`` (``rest`` ascending, overwritten) ordered as :func:`seeds` orders them by
@@ -409,7 +457,15 @@ def _grow_seeds(
     first ones already covered). A NaN key in ``rest`` (:func:`_seed_candidates` with
     ``defer``) is computed here by :func:`_seed_sigma` (``seed_factor``, ``sigma_floor``),
     and the seed dropped when it fails its limit.
+
+    ``lazy``: ``first`` holds all candidate triples by more points, then by index (the
+    order of the floored seeds among themselves); each is classified
+    (:func:`_classify`) only when its turn comes with its lines untried: a floored one
+    grows, another one goes to ``rest`` (a buffer, filled here) with its key or NaN, a
+    failing one is dropped; a triple with a tried line is skipped unclassified, as it
+    would be skipped in either phase.
     """
+    n_rest = 0
     num_seg = m.shape[0]
     label = np.full(num_seg, -1, np.int64)
     tried = np.zeros(num_seg, np.bool_)
@@ -431,6 +487,8 @@ def _grow_seeds(
     seq = first
     for phase in range(2):
         if phase == 1:  # the rest: only seeds whose lines are all untried can still grow
+            if lazy:  # met untried in the first phase, in index order again
+                rest = np.sort(rest[:n_rest])
             nr = 0
             for i in range(len(rest)):
                 t = rest[i]
@@ -449,6 +507,14 @@ def _grow_seeds(
             a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
             if tried[a] or tried[b] or tried[c]:
                 continue
+            if lazy and phase == 0:  # a floored seed grows now, another one waits
+                kind, kt = _classify(m, sigma, a, b, c, seed_factor, sigma_floor)
+                if kind != _FLOORED:
+                    if kind != _DROP:
+                        key[t] = kt
+                        rest[n_rest] = t
+                        n_rest += 1
+                    continue
             members[0], members[1], members[2] = a, b, c
             border[0], border[1], border[2] = a, b, c
             nm, nb = 3, 3
