@@ -221,15 +221,9 @@ def _positive_definite(a, b, c, d, e, f, tau):
 
 
 @njit(cache=True, error_model="numpy")
-def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor, defer=False):
+def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
     """Seed triples (K, 3), their floored sigmas [m] and minus their point counts, in
-    enumeration order (see :func:`seeds`).
-
-    With ``defer``, a triple whose sigma is clearly above the floor (``C - tau I`` positive
-    definite at ``tau = 1.000001 sigma_floor**2``, a margin far above the rounding of the
-    3x3 pivots and of the eigenvalue) is kept with key NaN, its sigma and its test against
-    the limit left to :func:`_seed_sigma` when it is still needed; all others as without.
-    """
+    enumeration order (see :func:`seeds`)."""
     cnt = 0
     for k in range(len(src)):
         b = dst[k]
@@ -252,17 +246,11 @@ def _seed_candidates(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor, def
                 # sigma < sigma_floor: passes (limit >= floor) with the floored key, no
                 # eigenvalue iterations needed.
                 s = 0.0
-            elif (
-                defer
-                and limit >= sigma_floor
-                and _positive_definite(ca, cb, cc, cd, ce, cf, floor2 * 1.000001)
-            ):
-                s = np.nan  # above the floor: sigma and test when needed (_seed_sigma)
             else:
                 s = np.sqrt(max(smallest_eigenvalue(ca, cb, cc, cd, ce, cf), 0.0))
-            if s <= limit or np.isnan(s):
+            if s <= limit:
                 tri[out, 0], tri[out, 1], tri[out, 2] = a, b, c
-                key[out], npts[out] = s if np.isnan(s) else max(s, sigma_floor), -mw[0]
+                key[out], npts[out] = max(s, sigma_floor), -mw[0]
                 out += 1
     return tri[:out], key[:out], npts[:out]
 
@@ -293,10 +281,12 @@ def _seed_triples(m, src, dst, down_ptr):
 
 @njit(cache=True, error_model="numpy")
 def _classify(m, sigma, a, b, c, seed_factor, sigma_floor):
-    """(kind, key) of seed triple (a, b, c) as :func:`_seed_candidates` with ``defer``
-    decides it: ``_FLOORED`` (key ``sigma_floor``), ``_REST`` with its floored sigma [m]
-    or NaN (clearly above the floor: computed later by :func:`_seed_sigma`), or
-    ``_DROP`` (fails its limit); the same operations."""
+    """(kind, key) of seed triple (a, b, c), with the operations of
+    :func:`_seed_candidates`: ``_FLOORED`` (key ``sigma_floor``), ``_REST`` with its
+    floored sigma [m], or NaN when it is clearly above the floor (``C - tau I`` positive
+    definite at ``tau = 1.000001 sigma_floor**2``, a margin far above the rounding of the
+    3x3 pivots and of the eigenvalue; its sigma and limit test are left to
+    :func:`_seed_sigma`, when still needed), or ``_DROP`` (fails its limit)."""
     mw = np.empty(10)
     for t in range(10):
         mw[t] = (m[a, t] + m[b, t]) + m[c, t]
@@ -391,9 +381,10 @@ def seed_and_grow(
     min_plane_lines,
     max_grow_iterations,
 ):
-    """:func:`grow` from :func:`seeds`, in one call: the same labels, with the seeds whose
+    """:func:`grow` from :func:`seeds`, in one call: the same labels, with each candidate
+    triple tested only when its turn comes with its lines untried, and the seeds whose
     sigma is not floored ordered only when still untried after the floored ones
-    (:func:`_grow_seeds`; on the bench sweeps about 100 of 900-1700).
+    (:func:`_grow_seeds` with ``lazy``; on the bench sweeps about 100 of 900-1700).
 
     Args:
         m, sigma: As :func:`grow`.
@@ -454,8 +445,8 @@ def _grow_seeds(
     are all untried after the first ones are ordered and tried: a seed with a tried line is
     skipped whenever its turn comes, as lines never become untried (the same regions as
     :func:`grow` on the fully ordered seeds, without ordering the thousand or so seeds the
-    first ones already covered). A NaN key in ``rest`` (:func:`_seed_candidates` with
-    ``defer``) is computed here by :func:`_seed_sigma` (``seed_factor``, ``sigma_floor``),
+    first ones already covered). A NaN key in ``rest`` (:func:`_classify`) is computed
+    here by :func:`_seed_sigma` (``seed_factor``, ``sigma_floor``),
     and the seed dropped when it fails its limit.
 
     ``lazy``: ``first`` holds all candidate triples by more points, then by index (the
@@ -493,7 +484,7 @@ def _grow_seeds(
             for i in range(len(rest)):
                 t = rest[i]
                 if not (tried[tri[t, 0]] or tried[tri[t, 1]] or tried[tri[t, 2]]):
-                    if np.isnan(key[t]):  # deferred by _seed_candidates: now needed
+                    if np.isnan(key[t]):  # deferred by _classify: now needed
                         key[t] = _seed_sigma(
                             m, sigma, tri[t, 0], tri[t, 1], tri[t, 2], seed_factor, sigma_floor
                         )
