@@ -422,7 +422,7 @@ def test_merge_with_many_labels():
 
 def test_positive_definite_test_matches_smallest_eigenvalue():
     """The seed shortcut's test (C - tau I positive definite) agrees with the eigenvalues."""
-    from perception.planes.scanline_regions import _positive_definite
+    from perception.planes.scanline_seeds import _positive_definite
 
     rng = np.random.default_rng(7)
     for cov in _random_covariances(rng, 60):
@@ -436,7 +436,7 @@ def test_positive_definite_test_matches_smallest_eigenvalue():
 def test_seed_order_matches_lexsort():
     """Seeds ordered by the compiled kernel as the numpy formulation orders them: floored
     keys first by more points, then by key, more points, index (np.lexsort)."""
-    from perception.planes.scanline_regions import _order_floored, _ordered
+    from perception.planes.scanline_seeds import _order_floored, _ordered
 
     rng = np.random.default_rng(8)
     floor = 0.008

@@ -47,7 +47,8 @@ Implementation: each step is a ``numba.njit(cache=True)`` kernel over flat array
 valid points in row-major order, line segments as ``[start, end)`` point ranges, neighbour
 lists in CSR form), one module per concept: :mod:`~perception.planes.scanline_fit`
 (closed-form line / plane fits from moment sums), :mod:`~perception.planes.scanline_lines`
-(step 1), :mod:`~perception.planes.scanline_regions` (steps 2-3),
+(step 1), :mod:`~perception.planes.scanline_regions` (steps 2-3; the seeds in
+:mod:`~perception.planes.scanline_seeds`),
 :mod:`~perception.planes.scanline_refine` (step 4), :mod:`~perception.planes.scanline_denoise`
 (line-mean fits) and
 :mod:`~perception.planes.scanline_planes` (the :class:`Plane` objects: fits and convex
