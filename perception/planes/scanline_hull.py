@@ -113,13 +113,13 @@ def hull_xyz(X, Y, Z, normal, offset, inside, U, V):
     n = len(X)
     keep, uv, chain = np.empty(n, np.int64), np.empty((n, 2)), np.empty(2 * n + 1, np.int64)
     out = np.empty((max(n, 2), 3))
-    work = np.empty((8, 16))
-    h = _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out, 0)
+    small, work = np.empty(15, np.int64), np.empty((8, 16))
+    h = _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, small, work, out, 0)
     return out[:h].copy()
 
 
 @njit(cache=True, error_model="numpy")
-def _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out, o0):
+def _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, small, work, out, o0):
     """Convex hull of the points ``(X, Y, Z)`` projected on the plane, counter-clockwise,
     written to ``out`` from row ``o0``.
 
@@ -140,7 +140,8 @@ def _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out
         U, V: (n,) float scratch: the in-plane coordinates [m], computed once in the
             octagon pass and read by the inside test and the gather.
         keep, uv, chain: (n,) int, (n, 2) float and (2 n + 1,) int scratch (the survivors,
-            their projections, the chain), at least these sizes.
+            their projections, the chain), at least these sizes; small: (15,) int scratch
+            (the sort order of up to 15 survivors).
         work: (8, 16) float scratch (the octagon, its edges, the quickhull step's).
         out, o0: The vertices [m] are written to ``out[o0:o0 + h]`` (``h <= max(n, 2)``).
 
@@ -237,8 +238,24 @@ def _hull_into(X, Y, Z, normal, offset, inside, U, V, keep, uv, chain, work, out
         nk += np.int64(not inside[t])
     if edges >= 3:
         nk = _quickhull_step(uv, keep, nk, ou, ov, margin, work[3:])
-    # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v).
-    order = np.argsort(uv[:nk, 0])
+    # Andrew's monotone chain on the survivors (indices into keep), sorted by (u, v). Up
+    # to 15 survivors numba's np.argsort (quicksort) is a plain insertion sort of
+    # arange(nk): done here in the scratch ``small`` (the same order, without
+    # np.argsort's allocations).
+    if nk <= 15:
+        order = small[:nk]
+        for t in range(nk):
+            order[t] = t
+        for t in range(1, nk):
+            r = order[t]
+            key = uv[r, 0]
+            j = t
+            while j > 0 and key < uv[order[j - 1], 0]:
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = r
+    else:
+        order = np.argsort(uv[:nk, 0])
     for t in range(1, nk):  # ties in u (exact data): insertion sort by v
         j = t
         while (
@@ -321,7 +338,7 @@ def hulls_xyz(X, Y, Z, bounds, normals, offsets):
     U, V = np.empty(largest), np.empty(largest)
     keep, uv = np.empty(largest, np.int64), np.empty((largest, 2))
     chain = np.empty(2 * largest + 1, np.int64)
-    work = np.empty((8, 16))
+    small, work = np.empty(15, np.int64), np.empty((8, 16))
     for k in range(K):
         b0, b1 = bounds[k], bounds[k + 1]
         n = b1 - b0
@@ -337,6 +354,7 @@ def hulls_xyz(X, Y, Z, bounds, normals, offsets):
             keep,
             uv,
             chain,
+            small,
             work,
             out,
             vb[k],
