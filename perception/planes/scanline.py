@@ -48,7 +48,8 @@ valid points in row-major order, line segments as ``[start, end)`` point ranges,
 lists in CSR form), one module per concept: :mod:`~perception.planes.scanline_fit`
 (closed-form line / plane fits from moment sums), :mod:`~perception.planes.scanline_lines`
 (step 1), :mod:`~perception.planes.scanline_regions` (steps 2-3; the seeds in
-:mod:`~perception.planes.scanline_seeds`),
+:mod:`~perception.planes.scanline_seeds`; both with step 4's merges and reassignment in one
+compiled call, :mod:`~perception.planes.scanline_stages`),
 :mod:`~perception.planes.scanline_refine` (step 4), :mod:`~perception.planes.scanline_denoise`
 (line-mean fits) and
 :mod:`~perception.planes.scanline_planes` (the :class:`Plane` objects: fits and convex
@@ -76,8 +77,8 @@ from perception.planes.scanline_denoise import region_normals
 from perception.planes.scanline_erosion import eroded_normals
 from perception.planes.scanline_lines import extract_lines_and_means, valid_centred
 from perception.planes.scanline_planes import build_planes
-from perception.planes.scanline_refine import core_moments, merge, reassign, refine_points
-from perception.planes.scanline_regions import neighbours, seed_and_grow
+from perception.planes.scanline_refine import refine_points
+from perception.planes.scanline_stages import regions
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -271,15 +272,19 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     t1 = time.perf_counter()
     if len(st) == 0:
         return empty()
-    src, dst, down_ptr, nbr, ptr = neighbours(st, en, row, col, x, y, z, cfg.row_gap_distance)
-    label, num = seed_and_grow(  # grow(..., seeds(...), ...)
+    mf = m_line if cfg.line_mean_fits else m  # moments of the plane fits (line_moments(m))
+    label, num = regions(  # neighbours, seed_and_grow, merge, core_moments + reassign rounds
+        st,
+        en,
+        row,
+        col,
+        x,
+        y,
+        z,
         m,
         sigma,
-        src,
-        dst,
-        down_ptr,
-        nbr,
-        ptr,
+        mf,
+        cfg.row_gap_distance,
         cfg.seed_factor,
         cfg.sigma_floor,
         cfg.grow_factor,
@@ -287,21 +292,14 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
         cfg.min_plane_points,
         cfg.min_plane_lines,
         cfg.max_grow_iterations,
+        cfg.merge_factor,
+        math.cos(math.radians(cfg.merge_angle_deg)),
+        cfg.core_band,
+        math.cos(math.radians(cfg.core_angle_deg)),
+        cfg.core_min_lines,
+        cfg.reassign_passes,
+        cfg.reassign_by == "offset",
     )
-    cos_merge = math.cos(math.radians(cfg.merge_angle_deg))
-    label, num = merge(
-        m, label, num, src, dst, st, en, cfg.merge_factor, cfg.sigma_floor, cos_merge
-    )
-    cos_apart = math.cos(math.radians(cfg.core_angle_deg))
-    by_offset = cfg.reassign_by == "offset"
-    mf = m_line if cfg.line_mean_fits else m  # moments of the plane fits (line_moments(m))
-    for _ in range(cfg.reassign_passes):
-        R = core_moments(
-            m, mf, label, num, src, dst, st, en, cfg.core_band, cos_apart, cfg.core_min_lines
-        )
-        label, num = reassign(
-            m, sigma, label, num, src, dst, cfg.grow_factor, cfg.offset_factor, R, by_offset
-        )
     t2 = time.perf_counter()
     lab = refine_points(
         x,
