@@ -205,6 +205,23 @@ def use_fitted(
             rms[K] = np.sqrt(max(q, 0.0))
 
 
+@njit(cache=True, error_model="numpy")
+def _oriented_hulls(
+    centroids, eigvecs, views, towards_views, lab, idx, members, bounds, fitted_normals, use,
+    covs, rms, X, Y, Z,
+):  # fmt: skip
+    """:func:`orient`, then :func:`use_fitted` (when ``use`` is not empty; ``rms`` updated in
+    place), then :func:`hulls_xyz`, in one compiled call: (normals, offsets, polygons,
+    vertex bounds)."""
+    normals, offsets = orient(centroids, eigvecs, views, towards_views)
+    if len(use) > 0:
+        use_fitted(
+            lab, idx, members, bounds, fitted_normals, use, centroids, covs, normals, offsets, rms
+        )
+    polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
+    return normals, offsets, polygons, vb
+
+
 def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     """:class:`Plane` objects of the labelled points, as :func:`base.make_plane` builds them.
 
@@ -232,14 +249,14 @@ def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     if len(centroids) == 0:
         return [], labels
     eigvals, eigvecs = np.linalg.eigh(covs)  # LAPACK's compiled once in numpy, not in numba
-    normals, offsets = orient(centroids, eigvecs, views, origins is not None)
     eigvals = np.clip(eigvals, 0.0, None)
     rms = np.sqrt(eigvals[:, 0])
-    if fitted is not None:
-        use_fitted(
-            lab, idx, members, bounds, fitted[0], fitted[1], centroids, covs, normals, offsets, rms
-        )
-    polygons, vb = hulls_xyz(X, Y, Z, bounds, normals, offsets)
+    if fitted is None:
+        fitted = (np.zeros((0, 3)), np.zeros(0, np.bool_))
+    normals, offsets, polygons, vb = _oriented_hulls(
+        centroids, eigvecs, views, origins is not None, lab, idx, members, bounds,
+        fitted[0], fitted[1], covs, rms, X, Y, Z,
+    )  # fmt: skip
     planes = planes_from_arrays(
         members, bounds, normals, offsets, centroids, eigvals, rms, polygons, vb
     )
