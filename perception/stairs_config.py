@@ -51,6 +51,11 @@ class StairConfig:
     """A riser's top must be this close to its tread's height [m]."""
     riser_max_distance: float = 0.10
     """A riser's line must pass this close to its tread's outline [m]."""
+    riser_crease_deg: float | None = 3.0
+    """Of the risers passing the tests, those whose normal is more than this further from
+    the tread pair's crease normal than the best one's are dropped, the widest of the rest
+    wins [deg] (ours, :mod:`perception.stairs_risers`: stereo two-point seed-0 bench
+    frames, a piece 8 deg off beat one 3 deg off by width). None: the widest wins."""
     edge_band: float = 0.05
     """Outline vertices this close to an edge line bound the edge [m]."""
     edge_search_deg: float = 50.0
@@ -216,6 +221,9 @@ class StairConfig:
         ):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"stairs.{name}", getattr(self, name), "True or False")
+        v = self.riser_crease_deg
+        if v is not None and not (isinstance(v, (int, float)) and 0.0 < v < 90.0):
+            raise ConfigError("stairs.riser_crease_deg", v, "an angle in (0, 90) deg or None")
         n = self.flight_width_min_treads
         if isinstance(n, bool) or not (isinstance(n, int) and n >= 1):
             raise ConfigError(

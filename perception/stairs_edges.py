@@ -29,6 +29,7 @@ from perception.stairs_edge_kernels import (
     straight_side,
 )
 from perception.stairs_outline import Level
+from perception.stairs_risers import crease_angle
 
 
 class Riser:
@@ -124,17 +125,18 @@ def attach_risers(
 ) -> list:
     """Front riser per tread: its top at the tread's height, its bottom not below the
     level under it, its line along the outline, the tread behind it and the tread below
-    (for the first tread: the viewpoint, when given) in front of it; the widest such riser
-    wins."""
+    (for the first tread: the viewpoint, when given) in front of it; of several such
+    risers, those within ``riser_crease_deg`` of the best fit to the crease
+    (:func:`perception.stairs_risers.crease_angle`), the widest wins."""
     out: list[Riser | None] = [None] * len(chain)
     for k, lv in enumerate(chain):
         below = chain[k - 1] if k > 0 else floor
         # In front of the riser: the tread below, or for the first one the sensor (the
         # floor's centroid may lie anywhere, even under the flight).
         ref = chain[k - 1].cxy if k > 0 else viewpoint
-        best_w = 0.0
+        passed = []  # (riser, mean offset of the tread's outline from its line)
         for r in risers:
-            if abs(r.zmax - lv.z) > cfg.riser_top_tolerance or r.width <= best_w:
+            if abs(r.zmax - lv.z) > cfg.riser_top_tolerance:
                 continue
             if below is not None and r.zmin < below.z - cfg.riser_top_tolerance:
                 continue
@@ -144,8 +146,33 @@ def attach_risers(
                 continue
             if ref is not None and (nx * ref[0] + ny * ref[1] - c) * side > 0:
                 continue  # the tread and what lies below it are on the same side
-            out[k], best_w = r, r.width
+            passed.append((r, side))
+        if len(passed) > 1 and cfg.riser_crease_deg is not None:
+            passed = _near_crease(passed, lv, chain[k - 1] if k > 0 else None, cfg)
+        best_w = 0.0
+        for r, _ in passed:  # the widest, the first of equal widths
+            if r.width > best_w:
+                out[k], best_w = r, r.width
     return out
+
+
+def _near_crease(passed: list, lv: Level, lower: Level | None, cfg: StairConfig) -> list:
+    """The risers of ``passed`` within ``riser_crease_deg`` of the one nearest the crease
+    between ``lv`` and the tread ``lower`` below it (all of them when an angle is
+    unknown)."""
+    angles = []
+    for r, side in passed:
+        nx, ny = r.n_xy
+        s = -1.0 if side > 0 else 1.0  # from the tread towards the riser
+        sides = [hull_line(lv, (s * nx, s * ny), cfg, cfg.edge_search_deg)]
+        if lower is not None:
+            sides.append(hull_line(lower, (-s * nx, -s * ny), cfg, cfg.edge_search_deg))
+        a = crease_angle(r.normal, [None if h is None else h[:2] for h in sides])
+        if a is None:
+            return passed
+        angles.append(a)
+    limit = min(angles) + math.radians(cfg.riser_crease_deg)
+    return [rs for rs, a in zip(passed, angles, strict=True) if a <= limit]
 
 
 def riser_line(

@@ -1,0 +1,114 @@
+"""Riser robustness for the stair model: height extents by quantile, choice by the crease.
+
+Helpers of stage 3 of the reconstruction of Oßwald et al. 2011, Sec. VI-B
+(:mod:`perception.stairs_edges`: a vertical plane is a riser when its top lies at a
+tread's height and its bottom not below the level under it; the tread's edge is where
+the riser meets it). The paper gives no thresholds for this stage; ours (issue #5):
+
+- **Height extents by quantile** (:func:`robust_riser_heights`): a riser's lowest and
+  highest points were its polygon's, so a handful of stray points (a step's side face
+  within the plane's tolerance, floor returns at a riser's foot) set them, and the
+  bottom test then threw the riser out (lidar two-point, seed-0 bench frames: 14 of 1037
+  points reached 8.9 cm below the level under the riser 0.96 -> 1.08 m, 3 of 602 floor
+  points 8.3 cm below the one under 0.12 -> 0.24 m). As horizontal outlines are
+  (:func:`perception.pipeline.robust_outline`, ``outline_quantile``, 0.02 there), the
+  inliers' heights give ``lo, hi`` of a uniform spread with the same ``q`` / ``1 - q``
+  quantiles, ``mid -+ e / 2`` with ``e = (z_{1-q} - z_q) / (1 - 2 q)``; the polygon is
+  cut to that height slab (it only shrinks; a polygon inside the slab is kept as it is,
+  e.g. the stereo segmenter's hull of the filtered depth image; rebuilding the hull
+  from the full-resolution inliers made stereo widths worse).
+- **Choice by the crease** (:func:`crease_angle`, ``StairConfig.riser_crease_deg``,
+  3 deg): of the risers passing the tests, the widest won, even when turned or pitched
+  away from the tread pair's crease (stereo two-point, seed 0: a piece 8 deg off the
+  crease beat one 3 deg off by 2 cm of width; the two treads' edges moved by 4 cm). Now
+  the angle between each riser's normal and the crease normal (the horizontal normals of
+  the facing straight sides of the tread's and of the lower tread's outlines) is taken;
+  risers more than ``riser_crease_deg`` further from it than the best one are dropped,
+  the widest of the rest wins.
+
+Conventions: world z up; lines ``n . q = c`` in xy with unit ``n`` [m].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from perception.planes.base import Plane
+
+RISER_MAX_NZ = math.sin(math.radians(15.0))
+"""Planes whose normal is at most this far from horizontal (|n_z|, 15 deg: the stair
+model's ``vertical_max_tilt_deg`` default) get robust height extents."""
+
+MIN_POINTS = 100
+"""Planes with fewer inliers keep their polygon (as horizontal outlines, 100 points in
+:mod:`perception.pipeline`)."""
+
+
+def robust_riser_heights(plane: Plane, points: np.ndarray, quantile: float) -> Plane:
+    """``plane`` with its polygon cut to the height slab of its quantile-clipped inliers.
+
+    Args:
+        plane: A segmented plane; non-vertical or small planes are returned unchanged.
+        points: The cloud's points (N, 3) [m] that ``plane.inliers`` index.
+        quantile: ``q`` in (0, 0.25).
+
+    Returns:
+        The plane, with a new polygon when the slab cuts it (module docstring).
+    """
+    if abs(float(plane.normal[2])) > RISER_MAX_NZ or len(plane.inliers) < MIN_POINTS:
+        return plane
+    poly = np.asarray(plane.polygon, float)
+    if len(poly) < 3:
+        return plane
+    lo, hi = np.quantile(points[plane.inliers, 2], [quantile, 1.0 - quantile])
+    half, mid = 0.5 * (hi - lo) / (1.0 - 2.0 * quantile), 0.5 * (lo + hi)
+    cut, up = poly, np.array([0.0, 0.0, 1.0])
+    if poly[:, 2].min() < mid - half:
+        cut = _clip(cut, up, mid - half)
+    if poly[:, 2].max() > mid + half:
+        cut = _clip(cut, -up, -(mid + half))
+    if cut is poly or len(cut) < 3:
+        return plane
+    return dataclasses.replace(plane, polygon=cut)
+
+
+def _clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
+    """The convex polygon ``poly`` (K, 3) cut by the half-space ``a . p >= b``
+    (Sutherland-Hodgman; vertex order kept)."""
+    s = poly @ a - b
+    out = []
+    k = len(poly)
+    for i in range(k):
+        j = (i + 1) % k
+        if s[i] >= 0:
+            out.append(poly[i])
+        if (s[i] >= 0) != (s[j] >= 0):
+            t = s[i] / (s[i] - s[j])
+            out.append(poly[i] + t * (poly[j] - poly[i]))
+    return np.array(out).reshape(-1, 3)
+
+
+def crease_angle(normal: tuple, sides: list) -> float | None:
+    """Mean angle [rad] between a riser's normal and the crease normals ``sides``.
+
+    Args:
+        normal: The riser's unit normal (3,), either sign.
+        sides: Unit horizontal normals ``(nx, ny)`` of the outline sides facing the riser
+            (the tread's front side, the lower tread's back side), or None where a tread
+            has no such straight side.
+
+    Returns:
+        The mean of ``acos |n . (nx, ny, 0)|`` over the sides given, None without any.
+    """
+    angles = [
+        math.acos(min(1.0, abs(normal[0] * s[0] + normal[1] * s[1])))
+        for s in sides
+        if s is not None
+    ]
+    return sum(angles) / len(angles) if angles else None
+
+
+__all__ = ["MIN_POINTS", "RISER_MAX_NZ", "crease_angle", "robust_riser_heights"]
