@@ -158,19 +158,20 @@ def attach_risers(
 
 def _near_crease(passed: list, lv: Level, lower: Level | None, cfg: StairConfig) -> list:
     """The risers of ``passed`` within ``riser_crease_deg`` of the one nearest the crease
-    between ``lv`` and the tread ``lower`` below it (all of them when an angle is
-    unknown)."""
-    angles = []
-    for r, side in passed:
-        nx, ny = r.n_xy
-        s = -1.0 if side > 0 else 1.0  # from the tread towards the riser
-        sides = [hull_line(lv, (s * nx, s * ny), cfg, cfg.edge_search_deg)]
-        if lower is not None:
-            sides.append(hull_line(lower, (-s * nx, -s * ny), cfg, cfg.edge_search_deg))
-        a = crease_angle(r.normal, [None if h is None else h[:2] for h in sides])
-        if a is None:
-            return passed
-        angles.append(a)
+    between ``lv`` and the tread ``lower`` below it (all of them when the tread has no
+    straight side facing the widest riser). The facing sides are searched once, about
+    the widest riser's normal (within ``edge_search_deg``, 50 deg: the risers passing the
+    tests face the same side)."""
+    ref, side = max(passed, key=lambda rs: rs[0].width)  # the first of equal widths
+    nx, ny = ref.n_xy
+    s = -1.0 if side > 0 else 1.0  # from the tread towards the riser
+    sides = [hull_line(lv, (s * nx, s * ny), cfg, cfg.edge_search_deg)]
+    if lower is not None:
+        sides.append(hull_line(lower, (-s * nx, -s * ny), cfg, cfg.edge_search_deg))
+    sides = [None if h is None else h[:2] for h in sides]
+    angles = [crease_angle(r.n_xy, sides) for r, _ in passed]
+    if angles[0] is None:
+        return passed
     limit = min(angles) + math.radians(cfg.riser_crease_deg)
     return [rs for rs, a in zip(passed, angles, strict=True) if a <= limit]
 

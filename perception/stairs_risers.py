@@ -18,11 +18,11 @@ the riser meets it). The paper gives no thresholds for this stage; ours (issue #
   e.g. the stereo segmenter's hull of the filtered depth image; rebuilding the hull
   from the full-resolution inliers made stereo widths worse).
 - **Choice by the crease** (:func:`crease_angle`, ``StairConfig.riser_crease_deg``,
-  3 deg): of the risers passing the tests, the widest won, even when turned or pitched
-  away from the tread pair's crease (stereo two-point, seed 0: a piece 8 deg off the
+  3 deg): of the risers passing the tests, the widest won, even when turned away from
+  the tread pair's crease (stereo two-point, seed 0: a piece 8 deg off the
   crease beat one 3 deg off by 2 cm of width; the two treads' edges moved by 4 cm). Now
-  the angle between each riser's normal and the crease normal (the horizontal normals of
-  the facing straight sides of the tread's and of the lower tread's outlines) is taken;
+  the angle in xy between each riser's normal and the crease normal (the normals of the
+  facing straight sides of the tread's and of the lower tread's outlines) is taken;
   risers more than ``riser_crease_deg`` further from it than the best one are dropped,
   the widest of the rest wins.
 
@@ -63,7 +63,7 @@ def robust_riser_heights(plane: Plane, points: np.ndarray, quantile: float) -> P
     poly = np.asarray(plane.polygon, float)
     if len(poly) < 3:
         return plane
-    lo, hi = np.quantile(points[plane.inliers, 2], [quantile, 1.0 - quantile])
+    lo, hi = _quantiles(points[plane.inliers, 2], quantile)
     half, mid = 0.5 * (hi - lo) / (1.0 - 2.0 * quantile), 0.5 * (lo + hi)
     cut, up = poly, np.array([0.0, 0.0, 1.0])
     if poly[:, 2].min() < mid - half:
@@ -73,6 +73,19 @@ def robust_riser_heights(plane: Plane, points: np.ndarray, quantile: float) -> P
     if cut is poly or len(cut) < 3:
         return plane
     return dataclasses.replace(plane, polygon=cut)
+
+
+def _quantiles(z: np.ndarray, q: float) -> tuple[float, float]:
+    """The ``q`` and ``1 - q`` quantiles of ``z`` (numpy's default, linear interpolation
+    between order statistics) from one partial sort (a tenth of ``numpy.quantile``'s cost
+    for a few hundred values)."""
+    n = len(z)
+    ks = []
+    for v in (q * (n - 1), (1.0 - q) * (n - 1)):
+        i = int(math.floor(v))
+        ks.append((i, min(i + 1, n - 1), v - i))
+    part = np.partition(z, sorted({k for i, j, _ in ks for k in (i, j)}))
+    return tuple(float(part[i] + (part[j] - part[i]) * g) for i, j, g in ks)
 
 
 def _clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
@@ -91,22 +104,25 @@ def _clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
-def crease_angle(normal: tuple, sides: list) -> float | None:
-    """Mean angle [rad] between a riser's normal and the crease normals ``sides``.
+def crease_angle(n_xy: tuple, sides: list) -> float | None:
+    """Mean angle [rad] in xy between a riser's line and the crease.
+
+    Only the turn about the vertical counts: a riser's pitch (its fitted tilt from
+    vertical, a few degrees of range noise) does not rank it (stereo normalized cuts,
+    seed-0 bench frames: the widest riser pitched 9.9 deg gave the better edge than a
+    narrower one pitched 4.9 deg, both within 1 deg of the crease in xy).
 
     Args:
-        normal: The riser's unit normal (3,), either sign.
+        n_xy: The riser's unit horizontal normal ``(nx, ny)``, either sign.
         sides: Unit horizontal normals ``(nx, ny)`` of the outline sides facing the riser
             (the tread's front side, the lower tread's back side), or None where a tread
             has no such straight side.
 
     Returns:
-        The mean of ``acos |n . (nx, ny, 0)|`` over the sides given, None without any.
+        The mean of ``acos |n_xy . side|`` over the sides given, None without any.
     """
     angles = [
-        math.acos(min(1.0, abs(normal[0] * s[0] + normal[1] * s[1])))
-        for s in sides
-        if s is not None
+        math.acos(min(1.0, abs(n_xy[0] * s[0] + n_xy[1] * s[1]))) for s in sides if s is not None
     ]
     return sum(angles) / len(angles) if angles else None
 

@@ -127,3 +127,15 @@ def test_riser_nearest_the_crease_wins():
 def test_riser_crease_deg_validated(value):
     with pytest.raises(ConfigError, match="riser_crease_deg"):
         StairConfig(riser_crease_deg=value)
+
+
+def test_quantiles_match_numpy():
+    """The partial-sort quantiles equal ``numpy.quantile``'s (linear method) to 1e-12 m."""
+    from perception.stairs_risers import _quantiles
+
+    rng = np.random.default_rng(0)
+    for n in (100, 101, 1037, 5000):
+        z = rng.normal(0.5, 0.05, size=n)
+        np.testing.assert_allclose(
+            _quantiles(z, QUANTILE), np.quantile(z, [QUANTILE, 1 - QUANTILE]), atol=1e-12
+        )
