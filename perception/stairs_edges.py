@@ -164,6 +164,12 @@ def _near_crease(passed: list, lv: Level, lower: Level | None, cfg: StairConfig)
     tests face the same side)."""
     ref, side = max(passed, key=lambda rs: rs[0].width)  # the first of equal widths
     nx, ny = ref.n_xy
+    # Lines within half the tolerance of the widest one are within the tolerance of each
+    # other, and then of each other's angle to any crease (angles between lines obey the
+    # triangle inequality): none would be dropped, the sides need not be searched.
+    cos_half = math.cos(0.5 * math.radians(cfg.riser_crease_deg))
+    if all(abs(r.n_xy[0] * nx + r.n_xy[1] * ny) >= cos_half for r, _ in passed):
+        return passed
     s = -1.0 if side > 0 else 1.0  # from the tread towards the riser
     sides = [hull_line(lv, (s * nx, s * ny), cfg, cfg.edge_search_deg)]
     if lower is not None:
