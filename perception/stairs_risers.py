@@ -90,18 +90,20 @@ def _quantiles(z: np.ndarray, q: float) -> tuple[float, float]:
 
 def _clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
     """The convex polygon ``poly`` (K, 3) cut by the half-space ``a . p >= b``
-    (Sutherland-Hodgman; vertex order kept)."""
-    s = poly @ a - b
-    out = []
+    (Sutherland-Hodgman, vectorized; vertex order kept): per edge ``i -> i + 1``, vertex
+    ``i`` when inside, then the crossing point when the edge crosses the boundary."""
     k = len(poly)
-    for i in range(k):
-        j = (i + 1) % k
-        if s[i] >= 0:
-            out.append(poly[i])
-        if (s[i] >= 0) != (s[j] >= 0):
-            t = s[i] / (s[i] - s[j])
-            out.append(poly[i] + t * (poly[j] - poly[i]))
-    return np.array(out).reshape(-1, 3)
+    s = poly @ a - b
+    s_next = np.concatenate((s[1:], s[:1]))
+    inside = s >= 0
+    cross = inside != (s_next >= 0)
+    t = np.divide(s, s - s_next, out=np.zeros(k), where=cross)
+    both = np.empty((2 * k, 3))
+    both[0::2] = poly
+    both[1::2] = poly + t[:, None] * (np.concatenate((poly[1:], poly[:1])) - poly)
+    keep = np.empty(2 * k, dtype=bool)
+    keep[0::2], keep[1::2] = inside, cross
+    return both[keep]
 
 
 def crease_angle(n_xy: tuple, sides: list) -> float | None:

@@ -139,3 +139,15 @@ def test_quantiles_match_numpy():
         np.testing.assert_allclose(
             _quantiles(z, QUANTILE), np.quantile(z, [QUANTILE, 1 - QUANTILE]), atol=1e-12
         )
+
+
+def test_clip_cuts_a_convex_polygon_exactly():
+    """A unit square in the xz plane cut to 0.25 <= z <= 0.5 is the rectangle with those
+    heights (1e-12 m), its vertices in the square's order."""
+    from perception.stairs_risers import _clip
+
+    up = np.array([0.0, 0.0, 1.0])
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], float)
+    cut = _clip(_clip(square, up, 0.25), -up, -0.5)
+    want = [[1, 0, 0.25], [1, 0, 0.5], [0, 0, 0.5], [0, 0, 0.25]]
+    np.testing.assert_allclose(cut, want, atol=1e-12)
