@@ -29,6 +29,7 @@ from perception.stairs_edge_kernels import (
     straight_side,
 )
 from perception.stairs_outline import Level
+from perception.stairs_risers import crease_angle
 
 
 class Riser:
@@ -125,17 +126,18 @@ def attach_risers(
 ) -> list:
     """Front riser per tread: its top at the tread's height, its bottom not below the
     level under it, its line along the outline, the tread behind it and the tread below
-    (for the first tread: the viewpoint, when given) in front of it; the widest such riser
-    wins."""
+    (for the first tread: the viewpoint, when given) in front of it; of several such
+    risers, those within ``riser_crease_deg`` of the best fit to the crease
+    (:func:`perception.stairs_risers.crease_angle`), the widest wins."""
     out: list[Riser | None] = [None] * len(chain)
     for k, lv in enumerate(chain):
         below = chain[k - 1] if k > 0 else floor
         # In front of the riser: the tread below, or for the first one the sensor (the
         # floor's centroid may lie anywhere, even under the flight).
         ref = chain[k - 1].cxy if k > 0 else viewpoint
-        best_w = 0.0
+        passed = []  # (riser, mean offset of the tread's outline from its line)
         for r in risers:
-            if abs(r.zmax - lv.z) > cfg.riser_top_tolerance or r.width <= best_w:
+            if abs(r.zmax - lv.z) > cfg.riser_top_tolerance:
                 continue
             if below is not None and r.zmin < below.z - cfg.riser_top_tolerance:
                 continue
@@ -145,8 +147,40 @@ def attach_risers(
                 continue
             if ref is not None and (nx * ref[0] + ny * ref[1] - c) * side > 0:
                 continue  # the tread and what lies below it are on the same side
-            out[k], best_w = r, r.width
+            passed.append((r, side))
+        if len(passed) > 1 and cfg.riser_crease_deg is not None:
+            passed = _near_crease(passed, lv, chain[k - 1] if k > 0 else None, cfg)
+        best_w = 0.0
+        for r, _ in passed:  # the widest, the first of equal widths
+            if r.width > best_w:
+                out[k], best_w = r, r.width
     return out
+
+
+def _near_crease(passed: list, lv: Level, lower: Level | None, cfg: StairConfig) -> list:
+    """The risers of ``passed`` within ``riser_crease_deg`` of the one nearest the crease
+    between ``lv`` and the tread ``lower`` below it (all of them when the tread has no
+    straight side facing the widest riser). The facing sides are searched once, about
+    the widest riser's normal (within ``edge_search_deg``, 50 deg: the risers passing the
+    tests face the same side)."""
+    ref, side = max(passed, key=lambda rs: rs[0].width)  # the first of equal widths
+    nx, ny = ref.n_xy
+    # Lines within half the tolerance of the widest one are within the tolerance of each
+    # other, and then of each other's angle to any crease (angles between lines obey the
+    # triangle inequality): none would be dropped, the sides need not be searched.
+    cos_half = math.cos(0.5 * math.radians(cfg.riser_crease_deg))
+    if all(abs(r.n_xy[0] * nx + r.n_xy[1] * ny) >= cos_half for r, _ in passed):
+        return passed
+    s = -1.0 if side > 0 else 1.0  # from the tread towards the riser
+    sides = [hull_line(lv, (s * nx, s * ny), cfg, cfg.edge_search_deg)]
+    if lower is not None:
+        sides.append(hull_line(lower, (-s * nx, -s * ny), cfg, cfg.edge_search_deg))
+    sides = [None if h is None else h[:2] for h in sides]
+    angles = [crease_angle(r.n_xy, sides) for r, _ in passed]
+    if angles[0] is None:
+        return passed
+    limit = min(angles) + math.radians(cfg.riser_crease_deg)
+    return [rs for rs, a in zip(passed, angles, strict=True) if a <= limit]
 
 
 def riser_line(
