@@ -31,9 +31,7 @@ noise, mixed pixels) push a hull edge out by several cm, and edges taken from th
 (where no riser was segmented) make treads too deep. With ``outline_quantile = q`` the
 inliers of each horizontal plane are first clipped, along the two principal axes of their
 xy spread, to the extent a uniform spread with those ``q`` / ``1 - q`` quantiles would
-have, ``[mid - e / 2, mid + e / 2]`` with ``e = (s_{1-q} - s_q) / (1 - 2 q)``; a vertical
-plane's polygon is cut to the height slab its inliers' heights give the same way
-(:func:`perception.stairs_risers.robust_riser_heights`: stray points set no riser's foot).
+have, ``[mid - e / 2, mid + e / 2]`` with ``e = (s_{1-q} - s_q) / (1 - 2 q)``.
 """
 
 from __future__ import annotations
@@ -52,7 +50,6 @@ from perception.planes import METHODS, Plane, Segmentation, get_segmenter
 from perception.planes.scanline import ScanlineConfig
 from perception.registration import Registration, RegistrationConfig, register
 from perception.stairs import StairConfig, reconstruct
-from perception.stairs_risers import robust_riser_heights
 
 LIDAR_SCANLINE = ScanlineConfig(gap_distance=0.08, sigma_floor=0.008, split_factor=3.0)
 """Scan-line thresholds tuned for the simulated lidar (see the module docstring)."""
@@ -356,17 +353,13 @@ def robust_outline(plane: Plane, points: np.ndarray, quantile: float) -> Plane:
     """``plane`` with its outline from quantile-clipped inliers (module docstring).
 
     Args:
-        plane: A segmented plane; small planes are returned unchanged, vertical ones
-            with their height extents by quantile
-            (:func:`perception.stairs_risers.robust_riser_heights`), others unchanged.
+        plane: A segmented plane; non-horizontal or small planes are returned unchanged.
         points: The cloud's points (N, 3) [m] that ``plane.inliers`` index.
         quantile: ``q`` in (0, 0.25).
     """
     from scipy.spatial import ConvexHull, QhullError
 
-    if abs(float(plane.normal[2])) < _HORIZONTAL_COS:  # risers: heights by quantile too
-        return robust_riser_heights(plane, points, quantile)
-    if len(plane.inliers) < _MIN_OUTLINE_POINTS:
+    if abs(float(plane.normal[2])) < _HORIZONTAL_COS or len(plane.inliers) < _MIN_OUTLINE_POINTS:
         return plane
     P = points[plane.inliers]
     xy = P[:, :2] - P[:, :2].mean(axis=0)
