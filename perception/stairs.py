@@ -37,9 +37,7 @@ partial views and clutter:
   it, and the tread below (for the first tread, the viewpoint) in front of it, so posts
   and walls behind a tread are not taken for its riser;
 - of several such risers, those within ``riser_crease_deg`` (3 deg) of the best fit to
-  the tread pair's crease in xy, the widest wins; risers' height extents come from their
-  inliers' quantiles (:mod:`perception.stairs_risers`, applied by
-  :func:`perception.pipeline.robust_outline`), so a few stray points set no riser's foot;
+  the tread pair's crease in xy, the widest wins (:mod:`perception.stairs_risers`);
 - planes fitting their points badly (rms above ``max_plane_rms``) are not used;
 - model priors, each behind a config switch: risers perpendicular to their treads
   (``vertical_risers``, off by default); a winder's ragged back side turned by its run's

@@ -1,5 +1,5 @@
-"""Riser robustness of the stair model (issue #5): height extents by quantile, and the
-riser choice by the crease of the tread pair (:mod:`perception.stairs_risers`)."""
+"""The stair model's riser choice by the crease of the tread pair (issue #5,
+:mod:`perception.stairs_risers`)."""
 
 from __future__ import annotations
 
@@ -11,12 +11,8 @@ from test_stairs import TOL, front_edge, sample_polygon, sample_riser
 
 from models.errors import ConfigError
 from models.staircase import StairSpec, ground_truth
-from perception.pipeline import robust_outline
 from perception.planes.base import make_plane
 from perception.stairs import StairConfig, reconstruct
-from perception.stairs_risers import robust_riser_heights
-
-QUANTILE = 0.02  # PerceptionConfig.outline_quantile's default
 
 
 def _straight():
@@ -44,51 +40,6 @@ def _groups(truth, *, spacing=0.02, riser_spacing=0.01, skip_riser=None):
             a, b = front_edge(t)
             groups.append(sample_riser(a, b, prev, t.height, riser_spacing))
     return groups
-
-
-def test_stray_points_keep_their_riser():
-    """A riser 0.36 -> 0.48 m with 14 of its 1197 points in a column at one end reaching
-    11 cm below the level under it (the step side of the seed-0 lidar frame): its polygon
-    is cut to [0.36, 0.48] m (5 mm), the riser is attached again (both edges of tread 3
-    from risers: confidence 0.9) and the model stays exact (1 mm)."""
-    truth = _straight()
-    k = 3
-    groups = _groups(truth)
-    t, below = truth.treads[k], truth.treads[k - 1]
-    a, b = front_edge(t)
-    riser_index = 1 + 2 * k + 1  # floor, then tread and riser per surface
-    stray = np.column_stack(
-        [np.repeat(a[None], 14, 0), np.linspace(below.height - 0.11, below.height, 14)]
-    )
-    groups[riser_index] = np.concatenate([groups[riser_index], stray])
-    planes, pts = _planes(groups)
-    riser = planes[riser_index]
-    assert len(riser.inliers) == 1197
-    np.testing.assert_allclose(riser.polygon[:, 2].min(), below.height - 0.11, atol=1e-9)
-
-    fixed = robust_riser_heights(riser, pts, QUANTILE)
-    # 5 mm: the slab is that of a uniform spread with the 2 % quantiles of 13 point rows
-    np.testing.assert_allclose(fixed.polygon[:, 2].min(), below.height, atol=5e-3)
-    np.testing.assert_allclose(fixed.polygon[:, 2].max(), t.height, atol=5e-3)
-
-    old = reconstruct(planes)
-    new = reconstruct([robust_outline(p, pts, QUANTILE) for p in planes])
-    tread = {round(s.height, 2): s for s in new.treads}[round(t.height, 2)]
-    np.testing.assert_allclose(tread.confidence, 0.9, atol=1e-12)
-    old_tread = {round(s.height, 2): s for s in old.treads}[round(t.height, 2)]
-    assert old_tread.confidence < 0.9  # the riser was thrown out
-    for e, s in zip(new.surfaces, truth.surfaces, strict=True):
-        np.testing.assert_allclose(e.depth, s.depth, atol=TOL, err_msg=f"surface {s.index}")
-        np.testing.assert_allclose(e.yaw, s.yaw, atol=TOL, err_msg=f"surface {s.index}")
-
-
-def test_clean_riser_is_returned_unchanged():
-    """A riser whose polygon lies within its quantile slab is the same object (no copy),
-    as are horizontal planes' and planes with fewer than 100 points."""
-    truth = _straight()
-    planes, pts = _planes(_groups(truth))
-    for p in planes:
-        assert robust_riser_heights(p, pts, QUANTILE) is p
 
 
 def _two_riser_pieces(truth, k: int):
@@ -127,27 +78,3 @@ def test_riser_nearest_the_crease_wins():
 def test_riser_crease_deg_validated(value):
     with pytest.raises(ConfigError, match="riser_crease_deg"):
         StairConfig(riser_crease_deg=value)
-
-
-def test_quantiles_match_numpy():
-    """The partial-sort quantiles equal ``numpy.quantile``'s (linear method) to 1e-12 m."""
-    from perception.stairs_risers import _quantiles
-
-    rng = np.random.default_rng(0)
-    for n in (100, 101, 1037, 5000):
-        z = rng.normal(0.5, 0.05, size=n)
-        np.testing.assert_allclose(
-            _quantiles(z, QUANTILE), np.quantile(z, [QUANTILE, 1 - QUANTILE]), atol=1e-12
-        )
-
-
-def test_clip_cuts_a_convex_polygon_exactly():
-    """A unit square in the xz plane cut to 0.25 <= z <= 0.5 is the rectangle with those
-    heights (1e-12 m), its vertices in the square's order."""
-    from perception.stairs_risers import _clip
-
-    up = np.array([0.0, 0.0, 1.0])
-    square = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], float)
-    cut = _clip(_clip(square, up, 0.25), -up, -0.5)
-    want = [[1, 0, 0.25], [1, 0, 0.5], [0, 0, 0.5], [0, 0, 0.25]]
-    np.testing.assert_allclose(cut, want, atol=1e-12)
