@@ -222,7 +222,9 @@ class StairConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"stairs.{name}", getattr(self, name), "True or False")
         v = self.riser_crease_deg
-        if v is not None and not (isinstance(v, (int, float)) and 0.0 < v < 90.0):
+        if v is not None and (
+            isinstance(v, bool) or not (isinstance(v, (int, float)) and 0.0 < v < 90.0)
+        ):
             raise ConfigError("stairs.riser_crease_deg", v, "an angle in (0, 90) deg or None")
         n = self.flight_width_min_treads
         if isinstance(n, bool) or not (isinstance(n, int) and n >= 1):

@@ -27,7 +27,10 @@ from perception.stairs_kernels import (
     support_gaps,
 )
 
-_PYTHON_MERGE_MAX = 64
+_PYTHON_MERGE_LIMIT = 64
+"""The largest merge averaged in Python floats where numpy's sums allow it."""
+
+_PYTHON_MERGE_MAX = _PYTHON_MERGE_LIMIT
 """Levels merged from at most this many planes average them in Python floats (the same
 sums as numpy's, :func:`_weighted_mean`); larger merges by numpy. Set to 1 (numpy for
 every merge) at import when this numpy's sums differ (:func:`_numpy_sums_as_ours`)."""
@@ -190,13 +193,15 @@ class _Sample:
 
 def _numpy_sums_as_ours() -> bool:
     """Whether :func:`_weighted_mean` gives numpy's bits here, on one random merge of each
-    size 2 .. 40 (a BLAS summing in another order differs on most of them); about 5 ms."""
+    size 2 .. ``_PYTHON_MERGE_LIMIT`` (a BLAS summing in another order differs on most of
+    them); about 10 ms."""
+    n = _PYTHON_MERGE_LIMIT
     rng = np.random.default_rng(0)
-    normals = rng.normal(size=(41, 40, 3)) * [0.05, 0.05, 1.0]
+    normals = rng.normal(size=(n + 1, n, 3)) * [0.05, 0.05, 1.0]
     normals /= np.sqrt((normals * normals).sum(axis=2))[:, :, None]
-    centroids = rng.normal(size=(41, 40, 3))
-    counts = rng.integers(0, 20000, (41, 40)).tolist()
-    for k in range(2, 41):
+    centroids = rng.normal(size=(n + 1, n, 3))
+    counts = rng.integers(0, 20000, (n + 1, n)).tolist()
+    for k in range(2, n + 1):
         planes = [_Sample(normals[k, i], centroids[k, i], counts[k][i]) for i in range(k)]
         ours = _weighted_mean(planes)
         normal, point, weight = _numpy_mean(planes)

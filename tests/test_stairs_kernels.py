@@ -469,7 +469,7 @@ def test_merged_level_equals_the_numpy_weighted_mean(monkeypatch):
 
     # The Python sums are used only where they give numpy's bits (with the OpenBLAS numpy
     # ships here they do); elsewhere numpy averages every merge.
-    expected = 64 if stairs_outline._numpy_sums_as_ours() else 1
+    expected = stairs_outline._PYTHON_MERGE_LIMIT if stairs_outline._numpy_sums_as_ours() else 1
     assert stairs_outline._PYTHON_MERGE_MAX == expected
     rng = np.random.default_rng(11)
 

@@ -74,7 +74,7 @@ def test_riser_nearest_the_crease_wins():
     assert abs(widest.yaw - truth.treads[k].yaw) > math.radians(2.0)
 
 
-@pytest.mark.parametrize("value", [0.0, -1.0, 90.0, "3"])
+@pytest.mark.parametrize("value", [0.0, -1.0, 90.0, "3", True])
 def test_riser_crease_deg_validated(value):
     with pytest.raises(ConfigError, match="riser_crease_deg"):
         StairConfig(riser_crease_deg=value)

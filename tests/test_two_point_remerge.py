@@ -69,3 +69,15 @@ def test_remerge_keeps_noise_free_stairs_exact():
     assert len(with_remerge.planes) < len(without.planes)
     for p in with_remerge.planes:
         assert p.rms <= 1e-9, p.rms  # [m]
+
+
+def test_remerge_leaves_crumbs_alone():
+    """A group smaller than ``min_cluster_size`` (here one point 2 cm above a tread, whose
+    fit would be the default (0, 0, 1)) joins no plane; it is returned as it is."""
+    rng = np.random.default_rng(2)
+    tread = _patch(rng, 0.0, 0.5, 0.0, 0.3, 0.0)
+    crumb = np.array([[0.25, 0.15, 0.02]])
+    points = np.vstack([tread, crumb])
+    config = TwoPointConfig()
+    out = remerge(points, _groups(len(tread), 1), config, point_voxels(points, config))
+    assert sorted(len(g) for g in out) == [1, len(tread)]

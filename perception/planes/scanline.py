@@ -180,13 +180,16 @@ class ScanlineConfig:
             "sigma_floor",
         )
         positive += ("offset_factor", "merge_factor", "trim_factor")
+        lengths = ("min_line_length", "core_band", "fit_erosion_min_extent")
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in positive + lengths and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+            ):
+                raise ConfigError(f"scanline.{f.name}", value, "a number")
             if f.name in positive and not value > 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a number > 0")
-            if f.name in ("min_line_length", "core_band", "fit_erosion_min_extent") and not (
-                value >= 0
-            ):
+            if f.name in lengths and not value >= 0:
                 raise ConfigError(f"scanline.{f.name}", value, "a length >= 0 m")
         if not isinstance(self.line_mean_fits, bool):
             raise ConfigError("scanline.line_mean_fits", self.line_mean_fits, "true or false")
@@ -213,7 +216,7 @@ class ScanlineConfig:
             ("reassign_passes", 1),
         ):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < low:
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ConfigError(f"scanline.{name}", value, f"an integer >= {low}")
 
 

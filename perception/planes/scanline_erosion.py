@@ -58,7 +58,7 @@ def eroded_labels(labels: np.ndarray, erosion: int) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
-def core_moments(points, image, rows, cols, num):
+def eroded_moments(points, image, rows, cols, num):
     """Count, mean and covariance of each label's pixels that survive one more round of
     4-neighbourhood erosion of ``image``.
 
@@ -155,7 +155,7 @@ def eroded_normals(
     if erosion > 1:  # all rounds but the last here, the last in the kernel
         image = eroded_labels(image.reshape(rows, cols), erosion - 1).reshape(-1)
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    count, _, cov = core_moments(pts, image, rows, cols, num)
+    count, _, cov = eroded_moments(pts, image, rows, cols, num)
     eigvals, eigvecs = np.linalg.eigh(cov)  # LAPACK's, batched (as build_planes)
     normals = np.ascontiguousarray(eigvecs[:, :, 0])
     spread = np.sqrt(np.clip(eigvals[:, 1], 0.0, None))
@@ -163,4 +163,4 @@ def eroded_normals(
     return normals, use
 
 
-__all__ = ["core_moments", "eroded_labels", "eroded_normals"]
+__all__ = ["eroded_labels", "eroded_moments", "eroded_normals"]

@@ -140,6 +140,9 @@ def grow(
 ):
     """Region growing from the seeds ``tri`` (best first); see the module docstring.
 
+    The reference form of the growing: :func:`segment` runs :func:`seed_and_grow`, which
+    gives the same labels (tests compare the two).
+
     Args:
         m: Segment moment vectors (S, 10).
         sigma: Segment sigmas (floored) [m].

@@ -23,6 +23,9 @@ def seeds(m, sigma, src, dst, down_ptr, seed_factor, sigma_floor):
     Kept when the joint plane sigma of the three lines is ``<= seed_factor`` times each
     line's sigma; ordered by the joint sigma floored at ``sigma_floor``, then by more
     points, then by enumeration order (edges a -> b, then b -> c, ascending).
+
+    The reference form: :func:`~perception.planes.scanline_regions.seed_and_grow` tests
+    the same triples lazily, as their turn comes (tests compare the two).
     """
     tri, key, minus_points = _seed_candidates(
         m, sigma, src, dst, down_ptr, seed_factor, sigma_floor

@@ -88,7 +88,8 @@ class TwoPointConfig:
     neighbourhood (ours); False keeps the sliced segments (of the subset only)."""
     remerge: bool = True
     """After the reassignment, merge its planes again by the paper's thresholds
-    (``merge_angle_deg``, ``merge_offset``, adjacency in ``merge_cell`` voxels; ours:
+    (``merge_angle_deg``, ``merge_offset``; adjacency in the reassignment's
+    ``reassign_cell`` voxels, also when ``merge_cell`` is 0; ours:
     :func:`~perception.planes.two_point_refine.remerge`); only with ``reassign``."""
     reassign_cell: float = 0.06
     """Voxel size of the reassignment's neighbourhood [m] (ours): a plane is a candidate

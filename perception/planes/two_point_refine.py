@@ -149,11 +149,12 @@ def remerge(points: np.ndarray, groups: list, config: TwoPointConfig, voxels: tu
     Args:
         points: (N, 3) points [m].
         groups: Index arrays (into ``points``), one per plane, disjoint.
-        config: ``merge_offset``, ``merge_angle_deg``.
+        config: ``merge_offset``, ``merge_angle_deg``, ``min_cluster_size``.
         voxels: :func:`point_voxels` of ``points``.
 
     Returns:
-        The merged index arrays, sorted; empty groups are dropped.
+        The merged index arrays, sorted; empty groups are dropped, groups smaller than
+        ``min_cluster_size`` are returned as they are.
     """
     groups = [g for g in groups if len(g)]
     if len(groups) < 2:
@@ -168,6 +169,10 @@ def remerge(points: np.ndarray, groups: list, config: TwoPointConfig, voxels: tu
     _, order, starts, around = voxels
     adjacent = segment_adjacency(order, starts, around, label, len(groups))
     close = _close_planes(normals, means, offsets, config) & adjacent
+    # Crumbs the reassignment left (fewer than ``min_cluster_size`` points, dropped after
+    # it) have arbitrary fits, (0, 0, 1) for one point: they join nothing.
+    big = np.array([len(g) >= config.min_cluster_size for g in groups])
+    close &= big[:, None] & big[None, :]
     return [
         groups[ks[0]] if len(ks) == 1 else np.sort(np.concatenate([groups[k] for k in ks]))
         for ks in _components(close)
