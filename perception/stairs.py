@@ -54,9 +54,8 @@ chain of stage 5), :mod:`perception.stairs_edges` (stages 3 and 4),
 walking line); their inner loops are compiled in :mod:`perception.stairs_kernels`,
 :mod:`perception.stairs_level_kernels` and :mod:`perception.stairs_edge_kernels` (numba,
 bit-identical to the numpy / Python code they replaced: issue #5, <= 1 ms per scan); a
-merged level's weighted mean is summed in Python floats in the order numpy's BLAS sums it
-(:func:`perception.stairs_outline._weighted_mean`, used only when a check at import finds
-numpy's bits, as with the OpenBLAS numpy ships here). This module drives them and builds
+merged level's weighted mean is summed in Python floats,
+:func:`perception.stairs_outline._weighted_mean`). This module drives them and builds
 the treads (stage 5). The first call in a process loads
 the compiled kernels from numba's cache (about 60 ms CPU when numba is already
 initialized, e.g. by the scan-line segmenter).

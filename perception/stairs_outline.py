@@ -27,14 +27,6 @@ from perception.stairs_kernels import (
     support_gaps,
 )
 
-_PYTHON_MERGE_LIMIT = 64
-"""The largest merge averaged in Python floats where numpy's sums allow it."""
-
-_PYTHON_MERGE_MAX = _PYTHON_MERGE_LIMIT
-"""Levels merged from at most this many planes average them in Python floats (the same
-sums as numpy's, :func:`_weighted_mean`); larger merges by numpy. Set to 1 (numpy for
-every merge) at import when this numpy's sums differ (:func:`_numpy_sums_as_ours`)."""
-
 _KERNEL_HULL_MAX = 64
 """Dented outlines with at most this many vertices are hulled in the compiled batch (by
 the monotone chain, as :func:`convex_hull_xy` does them); larger ones by Qhull."""
@@ -88,11 +80,8 @@ class Level:
             px, py, pz = p.centroid.tolist()
             self._poly, self._planes = p.polygon[:, :2], None
             self.weight = len(p.inliers)
-        elif len(planes) <= _PYTHON_MERGE_MAX and (mean := _weighted_mean(planes)) is not None:
-            (nx, ny, nz), (px, py, pz), self.weight = mean
-            self._poly, self._planes = None, planes
         else:
-            (nx, ny, nz), (px, py, pz), self.weight = _numpy_mean(planes)
+            (nx, ny, nz), (px, py, pz), self.weight = _weighted_mean(planes)
             self._poly, self._planes = None, planes
         if nz < 0:
             nx, ny, nz = -nx, -ny, -nz
@@ -135,85 +124,27 @@ class Level:
         return (self.offset - n[0] * q[0] - n[1] * q[1]) / n[2]
 
 
-def _weighted_mean(planes: list[Plane]) -> tuple | None:
-    """The inlier-weighted normal, point and weight of :class:`Level`'s merge, in Python
-    floats, as numpy computes ``w @ normals``, ``n.dot(n)`` and ``w @ centroids / w.sum()``
-    there (k up to ``_PYTHON_MERGE_MAX`` planes; numpy's per-call overhead made a merge of
-    two planes cost about 24 us): matmul's gemv is OpenBLAS's dgemv_n tail for three rows
-    (as numpy is built here, OpenBLAS 0.3.30): per block of four planes two pair sums
-    ``a0 w0 + a1 w1`` and ``a2 w2 + a3 w3`` added in turn, then the rest one by one, all
-    from 0.0; dot adds the three squares left to right; the weight sum is exact (integers).
-    tests/test_stairs_kernels.py checks all of it against numpy. None when the normals
-    cancel (numpy's 0 / 0 is left to numpy)."""
-    counts = [len(p.inliers) or 1 for p in planes]  # at least 1
-    ws = [float(c) for c in counts]
-    ns = [p.normal.tolist() for p in planes]
-    cs = [p.centroid.tolist() for p in planes]
-    k = len(planes)
+def _weighted_mean(planes: list[Plane]) -> tuple:
+    """The inlier-weighted unit normal, point [m] and weight (int) of :class:`Level`'s
+    merge, summed in Python floats (numpy's per-call overhead made a merge of two planes
+    cost about 24 us; these are 8 us). A plane without inliers weighs 1. NaN normal when
+    the normals cancel."""
     sx = sy = sz = cx = cy = cz = 0.0
-    i = 0
-    while i + 4 <= k:
-        w0, w1, w2, w3 = ws[i : i + 4]
-        (a0, b0, d0), (a1, b1, d1), (a2, b2, d2), (a3, b3, d3) = ns[i : i + 4]
-        sx, sy, sz = sx + (a0 * w0 + a1 * w1), sy + (b0 * w0 + b1 * w1), sz + (d0 * w0 + d1 * w1)
-        sx, sy, sz = sx + (a2 * w2 + a3 * w3), sy + (b2 * w2 + b3 * w3), sz + (d2 * w2 + d3 * w3)
-        (a0, b0, d0), (a1, b1, d1), (a2, b2, d2), (a3, b3, d3) = cs[i : i + 4]
-        cx, cy, cz = cx + (a0 * w0 + a1 * w1), cy + (b0 * w0 + b1 * w1), cz + (d0 * w0 + d1 * w1)
-        cx, cy, cz = cx + (a2 * w2 + a3 * w3), cy + (b2 * w2 + b3 * w3), cz + (d2 * w2 + d3 * w3)
-        i += 4
-    for j in range(i, k):
-        w, (a, b, d), (e, f, g) = ws[j], ns[j], cs[j]
+    weight = 0
+    for p in planes:
+        count = len(p.inliers) or 1
+        w = float(count)
+        a, b, d = p.normal.tolist()
+        e, f, g = p.centroid.tolist()
         sx, sy, sz = sx + a * w, sy + b * w, sz + d * w
         cx, cy, cz = cx + e * w, cy + f * w, cz + g * w
-    norm = math.sqrt(0.0 + sx * sx + sy * sy + sz * sz)
+        weight += count
+    norm = math.sqrt(sx * sx + sy * sy + sz * sz)
     if norm == 0.0:
-        return None
-    weight = sum(counts)
-    w_sum = float(weight)
-    return (sx / norm, sy / norm, sz / norm), (cx / w_sum, cy / w_sum, cz / w_sum), weight
-
-
-def _numpy_mean(planes: list) -> tuple:
-    """:class:`Level`'s merge by numpy (its branch for larger merges): the inlier-weighted
-    normal (unit), point [m] and weight, as Python floats and an int."""
-    w = np.array([len(p.inliers) or 1 for p in planes], float)  # at least 1
-    n = w @ np.array([p.normal for p in planes])
-    normal = (n / math.sqrt(n.dot(n))).tolist()  # np.linalg.norm's 1-D case
-    w_sum = np.add.reduce(w)  # what w.sum() reduces with, taken once
-    point = (w @ np.array([p.centroid for p in planes]) / w_sum).tolist()
-    return normal, point, int(w_sum)
-
-
-class _Sample:
-    __slots__ = ("normal", "centroid", "inliers")
-
-    def __init__(self, normal, centroid, count):
-        self.normal, self.centroid, self.inliers = normal, centroid, range(count)
-
-
-def _numpy_sums_as_ours() -> bool:
-    """Whether :func:`_weighted_mean` gives numpy's bits here, on one random merge of each
-    size 2 .. ``_PYTHON_MERGE_LIMIT`` (a BLAS summing in another order differs on most of
-    them); about 10 ms."""
-    n = _PYTHON_MERGE_LIMIT
-    rng = np.random.default_rng(0)
-    normals = rng.normal(size=(n + 1, n, 3)) * [0.05, 0.05, 1.0]
-    normals /= np.sqrt((normals * normals).sum(axis=2))[:, :, None]
-    centroids = rng.normal(size=(n + 1, n, 3))
-    counts = rng.integers(0, 20000, (n + 1, n)).tolist()
-    for k in range(2, n + 1):
-        planes = [_Sample(normals[k, i], centroids[k, i], counts[k][i]) for i in range(k)]
-        ours = _weighted_mean(planes)
-        normal, point, weight = _numpy_mean(planes)
-        if ours is None or ours[2] != weight:
-            return False
-        if np.array([*ours[0], *ours[1]]).tobytes() != np.array([*normal, *point]).tobytes():
-            return False
-    return True
-
-
-if not _numpy_sums_as_ours():  # pragma: no cover - another BLAS: numpy for every merge
-    _PYTHON_MERGE_MAX = 1
+        normal = (math.nan, math.nan, math.nan)
+    else:
+        normal = (sx / norm, sy / norm, sz / norm)
+    return normal, (cx / weight, cy / weight, cz / weight), weight
 
 
 def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:

@@ -457,38 +457,31 @@ def test_float_mod_equals_python_modulo():
         assert np.float64(got).tobytes() == np.float64(want).tobytes(), (x, got, want)
 
 
-def test_merged_level_equals_the_numpy_weighted_mean(monkeypatch):
-    """A level merged from up to 64 planes averages them in Python floats; its normal,
-    point, offset and weight equal the numpy expressions of the larger merges bit for bit
-    (2 to 40 random planes, some with no inliers, signed zeros, axis-aligned normals)."""
+def test_merged_level_equals_the_numpy_weighted_mean():
+    """A level merged from planes averages them in Python floats; its normal, point and
+    offset equal numpy's weighted mean to 1e-12 (relative, or 1e-12 absolute near zero)
+    and its weight is the inlier sum (2 to 64 random planes, some with no inliers, signed
+    zeros, axis-aligned normals)."""
     import math
     from types import SimpleNamespace
 
-    from perception import stairs_outline
     from perception.stairs_outline import Level
 
-    # The Python sums are used only where they give numpy's bits (with the OpenBLAS numpy
-    # ships here they do); elsewhere numpy averages every merge.
-    expected = stairs_outline._PYTHON_MERGE_LIMIT if stairs_outline._numpy_sums_as_ours() else 1
-    assert stairs_outline._PYTHON_MERGE_MAX == expected
     rng = np.random.default_rng(11)
 
     def reference(planes):
         w = np.array([len(p.inliers) or 1 for p in planes], float)
         n = w @ np.array([p.normal for p in planes])
         normal = (n / math.sqrt(n.dot(n))).tolist()
-        point = (w @ np.array([p.centroid for p in planes]) / np.add.reduce(w)).tolist()
+        point = (w @ np.array([p.centroid for p in planes]) / w.sum()).tolist()
         if normal[2] < 0:
             normal = [-v for v in normal]
         offset = normal[0] * point[0] + normal[1] * point[1] + normal[2] * point[2]
-        return normal, point, offset, int(np.add.reduce(w))
-
-    def bits(values):
-        return np.array(values, float).tobytes()
+        return normal, point, offset, int(w.sum())
 
     for trial in range(3000):
         planes = []
-        for _ in range(2 + trial % 2 if trial % 3 else int(rng.integers(2, 41))):
+        for _ in range(2 + trial % 2 if trial % 3 else int(rng.integers(2, 65))):
             normal = rng.normal(size=3) * [0.05, 0.05, 1.0]
             if trial % 5 == 0:
                 normal = np.array([0.0, -0.0, rng.choice([-1.0, 1.0])])
@@ -501,12 +494,7 @@ def test_merged_level_equals_the_numpy_weighted_mean(monkeypatch):
         with np.errstate(invalid="ignore"):  # opposite normals of equal weight: 0 / 0
             lv = Level(planes)
             normal, point, offset, weight = reference(planes)
-        assert bits(lv.normal) == bits(normal), trial
-        assert bits([*lv.cxy, lv.z]) == bits(point), trial
-        assert bits([lv.offset]) == bits([offset]) and lv.weight == weight, trial
-        if trial % 100 == 0:  # the numpy branch itself (another BLAS) gives the same
-            monkeypatch.setattr(stairs_outline, "_PYTHON_MERGE_MAX", 1)
-            with np.errstate(invalid="ignore"):
-                lv = Level(planes)
-            monkeypatch.undo()
-            assert bits([*lv.normal, *lv.cxy, lv.z, lv.offset]) == bits([*normal, *point, offset])
+        np.testing.assert_allclose(lv.normal, normal, rtol=1e-12, atol=1e-12, err_msg=str(trial))
+        np.testing.assert_allclose([*lv.cxy, lv.z], point, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(lv.offset, offset, rtol=1e-12, atol=1e-12)
+        assert lv.weight == weight, trial
