@@ -173,6 +173,7 @@ def evaluate_frames(
     perception: PerceptionConfig | None = None,
     stereo_raw: bool = False,
     choice: SegmenterChoice | None = None,
+    warm_up: bool = True,
 ) -> dict:
     """Time and score one method on one sensor's clouds of all frames.
 
@@ -198,6 +199,8 @@ def evaluate_frames(
             :func:`perception.pipeline.perceive` does for stereo); labels and inliers are
             lifted back to full resolution, so scoring is unchanged. The filter's time
             is part of the timed call.
+        warm_up: Make the untimed first call (False: ``first_call_ms`` is None; for
+            accuracy-only reruns such as :mod:`perception.benchmark_seeds`).
 
     Returns:
         ``median_ms``, ``p99_ms``, ``cpu_median_ms``, ``first_call_ms`` (the untimed warm-up),
@@ -237,7 +240,7 @@ def evaluate_frames(
     registered = {k: [] for k in (*ERROR_KEYS, "width_cm_observable")}
     registered_counts = dict.fromkeys(("steps_found", "false_steps", "frames"), 0)
     first_call_ms = None
-    if frames:  # untimed warm-up: imports, compiled kernels (numba's cache) load here
+    if frames and warm_up:  # untimed warm-up: imports, compiled kernels (numba's cache) load here
         w0 = time.perf_counter()
         segment(frames[0].clouds[sensor], segmenter_config)
         first_call_ms = (time.perf_counter() - w0) * 1e3

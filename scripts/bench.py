@@ -11,6 +11,10 @@ the project's methods get the mission's segmenter config
 thresholds); on stereo every method, the peers included, runs on the pipeline's
 block-median filtered depth image (:mod:`perception.depth_filter`) with its stereo
 thresholds (``--stereo-raw``: full resolution, defaults); PPE gets each method's defaults.
+The seeded methods (two-point, normalized cuts, RANSAC) are scored again with seeds
+0..N-1 (``--segmenter-seeds``, :mod:`perception.benchmark_seeds`): each result then holds
+``over_seeds``, the error rows' mean over seeds with their range, since one seed's rows
+are one draw.
 
 ``bench climb`` runs a ground-truth mission and the default perceived mission, each timed
 against bare ``mj_step`` physics of the same model (:mod:`sim.bench_climb`).
@@ -45,6 +49,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=1, help="timed calls per frame and method")
     p.add_argument(
         "--ppe", default="test_100,test_500", help="PPE clouds to score (comma list or 'none')"
+    )
+    p.add_argument(
+        "--segmenter-seeds",
+        type=int,
+        default=5,
+        metavar="N",
+        help="also score the seeded methods (two_point, ncuts, ransac) with seeds 0..N-1 "
+        "and report the rows' mean over seeds (default 5; 0 skips)",
     )
     p.add_argument("--no-peers", action="store_true", help="skip the Open3D peers")
     p.add_argument(
@@ -103,10 +115,13 @@ def run_perception(args) -> dict:
 
     from models.errors import ConfigError
     from perception import benchmark as pb
+    from perception.benchmark_seeds import evaluate_over_seeds, seeded
     from sim.bench_frames import make_frames
 
     if args.frames < 1:
         raise ConfigError("--frames", args.frames, "at least 1")
+    if args.segmenter_seeds < 0:
+        raise ConfigError("--segmenter-seeds", args.segmenter_seeds, ">= 0")
     methods = _choices(args.methods, METHOD_NAMES, "--methods")
     sensors = _choices(args.sensors, SENSORS, "--sensors")
     ppe = _choices(args.ppe, PPE, "--ppe", allow_none=True)
@@ -134,6 +149,17 @@ def run_perception(args) -> dict:
             _say(_line(f"{sensor}/{method}", r))
             if "registered" in r:
                 _say(_line("  registered on the soles", {**r, **r["registered"]}))
+            if method not in pb.PEERS and args.segmenter_seeds and seeded(method):
+                seeds = list(range(args.segmenter_seeds))
+                r["over_seeds"] = evaluate_over_seeds(
+                    frames,
+                    method,
+                    sensor,
+                    seeds,
+                    perception=config.perception,
+                    stereo_raw=args.stereo_raw,
+                )
+                _say(_seeds_line(r["over_seeds"]))
     ppe_out = {}
     for name in ppe:
         cloud, labels = _ppe_cloud(name)
@@ -178,6 +204,18 @@ def _line(key: str, r: dict) -> str:
         f"par {fmt('parallel_deg')} perp {fmt('perpendicular_deg')} deg "
         f"{r['median_ms']:8.1f} ms (cpu {r['cpu_median_ms']:8.1f}) "
         f"stairs cpu {r['stairs_cpu_median_ms']:.3f} ms"
+    )
+
+
+def _seeds_line(s: dict) -> str:
+    def fmt(k):
+        v = s.get(k)
+        return f"{v['mean']:5.2f} ({v['min']:.2f}-{v['max']:.2f})" if v else "  -- "
+
+    seeds = s["seeds"]
+    return (
+        f"  mean over seeds {seeds[0]}-{seeds[-1]}: h {fmt('height_cm')} w {fmt('width_cm')} "
+        f"d {fmt('depth_cm')} cm par {fmt('parallel_deg')} perp {fmt('perpendicular_deg')} deg"
     )
 
 

@@ -100,7 +100,7 @@ def test_bench_perception_cli_one_small_frame(tmp_path):
 
     out = tmp_path / "bench.json"
     argv = ["bench", "perception", "--frames", "1", "--methods", "scanline,ransac"]
-    argv += ["--ppe", "none", "--json", str(out)]
+    argv += ["--ppe", "none", "--segmenter-seeds", "2", "--json", str(out)]
     for s in ("stereo.width=160", "stereo.height=120", "lidar.nod_speed=0.4"):
         argv += ["--set", s]
     assert main(argv) == 0
@@ -126,6 +126,19 @@ def test_bench_perception_cli_one_small_frame(tmp_path):
     reg = r["results"]["lidar/scanline"]["registered"]
     assert reg["frames"] == 1 and reg["steps_found"] >= 1, reg
     assert reg["height_cm"] is not None and reg["height_cm"][0] < 3.0, reg
+    # ransac is seeded: rerun with seeds 0 and 1; seed 0 is the config's, so it repeats the row
+    for sensor in ("lidar", "stereo"):
+        row = r["results"][f"{sensor}/ransac"]
+        over = row["over_seeds"]
+        assert over["seeds"] == [0, 1]
+        assert over["steps_found"][0] == row["steps_found"], sensor
+        for key in ("height_cm", "depth_cm"):
+            if row[key] is None:
+                assert over[key] is None or over[key]["per_seed"][0] is None, (sensor, key)
+                continue
+            assert over[key]["per_seed"][0] == row[key][0], (sensor, key)
+            assert over[key]["min"] <= over[key]["mean"] <= over[key]["max"], (sensor, key)
+    assert "over_seeds" not in r["results"]["lidar/scanline"]  # deterministic
     assert set(r["peers"]) == set(PEERS)
     for name, p in r["peers"].items():
         if "skipped" not in p:
