@@ -46,7 +46,8 @@ O(1) from sums. Every sigma in a ratio test is floored at 0.1 mm so that noise-f
 Implementation: each step is a ``numba.njit(cache=True)`` kernel over flat arrays (the
 valid points in row-major order, line segments as ``[start, end)`` point ranges, neighbour
 lists in CSR form), one module per concept: :mod:`~perception.planes.scanline_fit`
-(closed-form line / plane fits from moment sums), :mod:`~perception.planes.scanline_lines`
+(closed-form line / plane fits from moment sums), :mod:`~perception.planes.scanline_valid`
+(the valid points, centred), :mod:`~perception.planes.scanline_lines`
 (step 1), :mod:`~perception.planes.scanline_regions` (steps 2-3; the seeds in
 :mod:`~perception.planes.scanline_seeds`; both with step 4's merges and reassignment in one
 compiled call, :mod:`~perception.planes.scanline_stages`),
@@ -75,10 +76,11 @@ from perception.cloud import PointCloud
 from perception.planes.base import Segmentation
 from perception.planes.scanline_denoise import region_normals
 from perception.planes.scanline_erosion import eroded_normals
-from perception.planes.scanline_lines import extract_lines_and_means, valid_centred
+from perception.planes.scanline_lines import extract_lines_and_means
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import refine_points
 from perception.planes.scanline_stages import regions
+from perception.planes.scanline_valid import valid_centred
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -21,8 +21,8 @@ sums for a piece that starts its group; rounding-level differences otherwise), s
 costs the run test and the chord pass over the piece, not a new moment pass; the run and
 distance tests stop at the first point that fails one of them (the decision is the same as
 after a full pass). The points are the valid points of the organized cloud in row-major
-order, with coordinates centred on their mean [m] (:func:`valid_centred`, one pass over the
-cloud).
+order, with coordinates centred on their mean [m]
+(:func:`perception.planes.scanline_valid.valid_centred`, re-exported here).
 """
 
 from __future__ import annotations
@@ -38,151 +38,9 @@ from perception.planes.scanline_fit import (
     line_frame,
     njit,
 )
+from perception.planes.scanline_valid import valid_centred, valid_points
 
-
-@njit(cache=True, error_model="numpy")
-def _finite(px, py, pz):
-    """Whether all three coordinates are finite: ``v - v`` is 0 for a finite ``v`` and NaN
-    for NaN or +-inf (branch-free; about a tenth less CPU than three ``math.isfinite``)."""
-    return (px - px == 0.0) & (py - py == 0.0) & (pz - pz == 0.0)
-
-
-@njit(cache=True, error_model="numpy")
-def valid_points(points, cols):
-    """Valid (finite) points of a row-major organized cloud.
-
-    Args:
-        points: (N, 3) [m], NaN rows for no return.
-        cols: Image width [px].
-
-    Returns:
-        (idx, row, col, x, y, z): cloud index (int64, ascending), image row and column
-        (int32) of each valid point and its coordinates [m] (to be centred by the caller,
-        with numpy's pairwise mean so that splits tie-break exactly as before).
-    """
-    n = points.shape[0]
-    k = 0
-    for i in range(n):  # count first: exact allocations
-        k += np.int64(_finite(points[i, 0], points[i, 1], points[i, 2]))
-    idx, row, col = np.empty(k, np.int64), np.empty(k, np.int32), np.empty(k, np.int32)
-    x, y, z = np.empty(k), np.empty(k), np.empty(k)
-    j = 0
-    for r in range(n // cols):
-        for c in range(cols):
-            i = r * cols + c
-            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-            if _finite(px, py, pz):
-                idx[j], row[j], col[j], x[j], y[j], z[j] = i, r, c, px, py, pz
-                j += 1
-    return idx, row, col, x, y, z
-
-
-@njit(cache=True, error_model="numpy")
-def _block_sum(a, lo, n):
-    """Sum of ``a[lo:lo + n]``, ``n <= 128``, as numpy's pairwise sum does a leaf: a plain
-    loop below 8 values, else 8 accumulators combined as ``((r0 + r1) + (r2 + r3)) +
-    ((r4 + r5) + (r6 + r7))`` and then the remainder."""
-    if n < 8:
-        res = 0.0
-        for i in range(lo, lo + n):
-            res += a[i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = lo + 8
-    stop = lo + n - n % 8
-    while i < stop:
-        r0 += a[i]
-        r1 += a[i + 1]
-        r2 += a[i + 2]
-        r3 += a[i + 3]
-        r4 += a[i + 4]
-        r5 += a[i + 5]
-        r6 += a[i + 6]
-        r7 += a[i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < lo + n:
-        res += a[i]
-        i += 1
-    return res
-
-
-@njit(cache=True, error_model="numpy")
-def _pairwise_sum(a, n):
-    """Sum of ``a[:n]`` in numpy's pairwise order (``DOUBLE_pairwise_sum``: a range of more
-    than 128 values is split at half its length rounded down to a multiple of 8, leaves by
-    :func:`_block_sum`), so that ``_pairwise_sum(a, n) / n`` is bitwise ``a[:n].mean()``
-    (checked against numpy on random arrays of 1..120 000 values). The recursion runs on an
-    explicit stack: numba's cache cannot reload recursive functions."""
-    lo_s, n_s, st_s = np.empty(200, np.int64), np.empty(200, np.int64), np.empty(200, np.int64)
-    vals = np.empty(100)
-    top, nv = 1, 0
-    lo_s[0], n_s[0], st_s[0] = 0, n, 0
-    while top > 0:
-        top -= 1
-        lo, m, state = lo_s[top], n_s[top], st_s[top]
-        if m <= 128:
-            vals[nv] = _block_sum(a, lo, m)
-            nv += 1
-        elif state == 1:  # both halves summed: combine them (left + right)
-            nv -= 1
-            vals[nv - 1] = vals[nv - 1] + vals[nv]
-        else:
-            m2 = m // 2
-            m2 -= m2 % 8
-            lo_s[top], n_s[top], st_s[top] = lo, m, 1
-            lo_s[top + 1], n_s[top + 1], st_s[top + 1] = lo + m2, m - m2, 0
-            lo_s[top + 2], n_s[top + 2], st_s[top + 2] = lo, m2, 0
-            top += 3
-    return vals[0]
-
-
-@njit(cache=True, error_model="numpy")
-def valid_centred(points, cols):
-    """Valid points of a row-major organized cloud, centred, and the image-to-point map.
-
-    :func:`valid_points` followed by ``v -= v.mean()`` for each coordinate, bit for bit, in
-    one pass over the cloud instead of three (count, copy; numpy's mean and subtraction):
-    the outputs are filled at the cloud's size and returned as views of their first
-    ``k`` entries (no count pass), the means are numpy's pairwise sums
-    (:func:`_pairwise_sum`).
-
-    Args:
-        points: (N, 3) [m], NaN rows for no return.
-        cols: Image width [px].
-
-    Returns:
-        (idx, row, col, x, y, z, where): as :func:`valid_points` with the coordinates
-        centred on their mean [m], and ``where`` (N,) int32: the valid point at each cloud
-        index, -1 for none.
-    """
-    n = points.shape[0]
-    idx, row, col = np.empty(n, np.int64), np.empty(n, np.int32), np.empty(n, np.int32)
-    x, y, z = np.empty(n), np.empty(n), np.empty(n)
-    where = np.empty(n, np.int32)
-    j = 0
-    for r in range(n // cols):
-        for c in range(cols):
-            i = r * cols + c
-            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-            if _finite(px, py, pz):
-                idx[j], row[j], col[j], x[j], y[j], z[j] = i, r, c, px, py, pz
-                where[i] = j
-                j += 1
-            else:
-                where[i] = -1
-    for i in range(n // cols * cols, n):
-        where[i] = -1
-    if j > 0:
-        mx = (0.0 + _pairwise_sum(x, j)) / j
-        my = (0.0 + _pairwise_sum(y, j)) / j
-        mz = (0.0 + _pairwise_sum(z, j)) / j
-        for t in range(j):
-            x[t] -= mx
-            y[t] -= my
-            z[t] -= mz
-    return idx[:j], row[:j], col[:j], x[:j], y[:j], z[:j], where
+__all__ = ["extract_lines", "extract_lines_and_means", "valid_centred", "valid_points"]
 
 
 @njit(cache=True, error_model="numpy")
