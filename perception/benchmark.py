@@ -19,7 +19,8 @@ follows is timed separately, ``repeats`` times per frame (``stairs_median_ms`` w
 ``stairs_cpu_median_ms`` CPU: on a shared machine the CPU time is the steadier one).
 ``median_ms``/``p99_ms`` are over all frames x repeats (with few calls the p99 is close to
 the maximum), after one untimed warm-up call per method and sensor (``first_call_ms``:
-imports, and numba kernels loaded from their cache or compiled on a fresh checkout).
+imports, and numba kernels loaded from their cache or compiled on a fresh checkout), and
+one untimed reconstruction of its planes (the stair model's kernels load there).
 
 Aggregation over frames: error rows are ``[mean, std]`` per frame (:func:`stair_errors`);
 frames are pooled with equal weight, ``mean = mean_f(m_f)`` and
@@ -240,11 +241,19 @@ def evaluate_frames(
     registered = {k: [] for k in (*ERROR_KEYS, "width_cm_observable")}
     registered_counts = dict.fromkeys(("steps_found", "false_steps", "frames"), 0)
     first_call_ms = None
-    if frames and warm_up:  # untimed warm-up: imports, compiled kernels (numba's cache) load here
-        w0 = time.perf_counter()
-        segment(frames[0].clouds[sensor], segmenter_config)
-        first_call_ms = (time.perf_counter() - w0) * 1e3
     quantile = pcfg.outline_quantile
+    if frames and warm_up:  # untimed warm-up: imports, compiled kernels (numba's cache) load here
+        cloud = frames[0].clouds[sensor]
+        w0 = time.perf_counter()
+        seg = segment(cloud, segmenter_config)
+        first_call_ms = (time.perf_counter() - w0) * 1e3
+        planes = seg.planes
+        if quantile > 0:
+            planes = [robust_outline(p, cloud.points, quantile) for p in planes]
+        try:  # the stair model's kernels too, so that repeats=1 times a warm call
+            reconstruct(planes, stairs, viewpoint=_viewpoint(cloud), source="warm-up")
+        except PerceptionError:
+            pass
     for frame in frames:
         cloud = frame.clouds[sensor]
         for _ in range(repeats):
