@@ -35,18 +35,42 @@ the monotone chain, as :func:`convex_hull_xy` does them); larger ones by Qhull."
 
 
 def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull (Andrew's monotone chain) of (N, 2) points."""
+    """Counter-clockwise convex hull of (N, 2) points: Andrew's monotone chain, or for
+    more than ``_KERNEL_HULL_MAX`` points Qhull's (:func:`_qhull_vertices`; the monotone
+    chain when Qhull fails)."""
     pts = np.asarray(pts, float)
     if len(pts) < 3:
         return pts
     if len(pts) > _KERNEL_HULL_MAX:
-        from scipy.spatial import ConvexHull, QhullError
+        from scipy.spatial import QhullError
 
         try:
-            return pts[ConvexHull(pts).vertices]  # counter-clockwise in 2-D
+            return pts[_qhull_vertices(pts)]  # counter-clockwise in 2-D
         except (QhullError, ValueError):
             pass
     return pts[monotone_chain(pts)]
+
+
+def _qhull_vertices(pts: np.ndarray) -> np.ndarray:
+    """``scipy.spatial.ConvexHull(pts).vertices`` of (N, 2) points: the same Qhull run
+    (``_Qhull(b"i", pts, b"", required_options=b"Qt")``, triangulated) and the same walk of
+    its facet list (``get_extremes_2d``), without the simplices, neighbours, equations,
+    area and volume ConvexHull also builds (which read the facets and change none): 111
+    instead of 157 us CPU for 154 points (seed-0 stereo scan-line bench frame). Through
+    ConvexHull itself when scipy's private ``_Qhull`` is not there.
+    """
+    try:
+        from scipy.spatial._qhull import _Qhull
+    except ImportError:  # pragma: no cover - another scipy layout
+        from scipy.spatial import ConvexHull
+
+        return ConvexHull(pts).vertices
+    qhull = _Qhull(b"i", np.ascontiguousarray(pts, dtype=np.double), b"", required_options=b"Qt")
+    try:
+        qhull.triangulate()
+        return qhull.get_extremes_2d()
+    finally:
+        qhull.close()
 
 
 # ---------------------------------------------------------------- intermediate records
