@@ -212,12 +212,13 @@ def riser_line(
 
 def hull_line(
     lv: Level, outward, cfg: StairConfig, window_deg: float
-) -> tuple[float, float, float] | None:
+) -> tuple[float, float, float, float] | None:
     """The straight side of a tread's outline, among those whose outward normal is within
     ``window_deg`` of ``outward``, with the most length.
 
     Returns ``(nx, ny, c, length)``: the supporting line ``n . q = c`` with ``n`` the side's
-    outward normal, and the side's length [m].
+    outward normal, and the side's length [m]; None when the outline has fewer than 3
+    edges or no edge within the window.
     """
     if len(lv.normals) < 3:
         return None

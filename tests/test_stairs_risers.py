@@ -78,3 +78,105 @@ def test_riser_nearest_the_crease_wins():
 def test_riser_crease_deg_validated(value):
     with pytest.raises(ConfigError, match="riser_crease_deg"):
         StairConfig(riser_crease_deg=value)
+
+
+# ------------------------------------------- the first tread, a tread without a facing side
+
+
+def _turned_pair(a, b, z0, z1):
+    """A riser along a-b seen as two pieces: the first 40 % along the line, the rest
+    (60 %, wider) turned 8 deg about its centre."""
+    aligned = sample_riser(a, a + 0.4 * (b - a), z0, z1, 0.01)
+    c0, c1 = a + 0.4 * (b - a), b
+    mid, half = 0.5 * (c0 + c1), 0.5 * (c1 - c0)
+    ang = math.radians(8.0)
+    rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+    turned = sample_riser(mid - rot @ half, mid + rot @ half, z0, z1, 0.01)
+    return aligned, turned
+
+
+def test_first_tread_riser_by_its_own_side():
+    """The first tread has no tread below: the crease is its own front side only (the
+    floor's outline is never built). Of two riser pieces, the one along it wins (yaw to
+    1 mrad); with ``riser_crease_deg=None`` the wider, turned one (off by > 2 deg)."""
+    truth = _straight()
+    groups = _groups(truth, skip_riser=0)
+    t = truth.treads[0]
+    a, b = front_edge(t)
+    groups += list(_turned_pair(a, b, 0.0, t.height))
+    planes, _ = _planes(groups)
+    viewpoint = np.array([-1.0, 0.0, 1.2])  # in front of the flight, above the floor
+    crease = reconstruct(planes, viewpoint=viewpoint).treads[0]
+    widest = reconstruct(planes, StairConfig(riser_crease_deg=None), viewpoint=viewpoint)
+    np.testing.assert_allclose(crease.height, t.height, atol=TOL)
+    np.testing.assert_allclose(crease.yaw, t.yaw, atol=TOL)  # 1 mrad
+    assert abs(widest.treads[0].yaw - t.yaw) > math.radians(2.0)
+
+
+def _level(xy, z):
+    from perception.stairs_outline import Level, prepare_outlines
+
+    pts = sample_polygon(np.array(xy, float), z, 0.02)
+    lv = Level([make_plane(pts, np.arange(len(pts)))])
+    prepare_outlines([lv])
+    return lv
+
+
+def _passed(lv, risers):
+    from perception.stairs_edge_kernels import line_offsets
+
+    out = []
+    for r in risers:
+        (nx, ny), c = r.n_xy, r.c_xy
+        out.append((r, line_offsets(lv.poly, nx, ny, c)[1]))
+    return out
+
+
+def _risers_at(x, z0, z1):
+    """The two pieces of a riser on the line x = ``x`` from y = -0.5 to 0.5, z0 to z1."""
+    from perception.stairs_edges import make_risers
+
+    a, b = np.array([x, -0.5]), np.array([x, 0.5])
+    vertical = [make_plane(g, np.arange(len(g))) for g in _turned_pair(a, b, z0, z1)]
+    risers = make_risers(vertical, [z1], StairConfig())
+    assert len(risers) == 2
+    return sorted(risers, key=lambda r: r.width)  # aligned (narrow), turned (wide)
+
+
+def test_near_crease_tread_without_facing_side():
+    """A tread whose outline has no side within ``edge_search_deg`` (50 deg) of the
+    riser's normal (a triangle pointing at it: sides 69 deg off) gives no crease: without
+    a tread below, every passing riser is kept (the widest then wins); with a tread
+    below whose back side faces the riser, the crease is that side, and the piece turned
+    by 8 deg is dropped."""
+    from perception.stairs_edges import _near_crease, hull_line
+
+    cfg = StairConfig()
+    tip = _level([[0.1, 0.0], [0.9, -0.3], [0.9, 0.3]], 0.30)  # counter-clockwise
+    aligned, turned = _risers_at(0.1, 0.15, 0.30)
+    passed = _passed(tip, [aligned, turned])
+    assert all(abs(side) >= cfg.edge_band for _, side in passed)  # off the line (as attach_risers)
+    for r in (aligned, turned):  # about either riser's normal
+        toward = -abs(r.n_xy[0]), -math.copysign(r.n_xy[1], r.n_xy[0])
+        assert hull_line(tip, toward, cfg, cfg.edge_search_deg) is None
+    kept = _near_crease(passed, tip, None, cfg)
+    assert [r for r, _ in kept] == [aligned, turned]
+    lower = _level([[-0.2, -0.5], [0.1, -0.5], [0.1, 0.5], [-0.2, 0.5]], 0.15)
+    assert hull_line(lower, (1.0, 0.0), cfg, cfg.edge_search_deg) is not None
+    kept = _near_crease(passed, tip, lower, cfg)
+    assert [r for r, _ in kept] == [aligned]
+
+
+def test_near_crease_first_tread_own_side():
+    """The first tread (no tread below) with a front side facing the riser: the crease is
+    that side alone; the piece turned by 8 deg is dropped, and with a 10 deg tolerance
+    both are kept."""
+    from perception.stairs_edges import _near_crease
+
+    rect = _level([[0.1, -0.5], [0.4, -0.5], [0.4, 0.5], [0.1, 0.5]], 0.30)
+    aligned, turned = _risers_at(0.1, 0.0, 0.30)
+    passed = _passed(rect, [aligned, turned])
+    kept = _near_crease(passed, rect, None, StairConfig())
+    assert [r for r, _ in kept] == [aligned]
+    loose = _near_crease(passed, rect, None, StairConfig(riser_crease_deg=10.0))
+    assert [r for r, _ in loose] == [aligned, turned]
