@@ -76,3 +76,37 @@ def test_seed_and_grow_is_grow_of_seeds():
         assert num >= 3
         assert num_fused == num
         np.testing.assert_array_equal(fused, label, err_msg=f"noise {noise}, floor {floor}")
+
+
+def test_covariance_eigen_is_eigh_to_rounding():
+    """The Jacobi eigen-decomposition of build_planes(eigen="jacobi") equals numpy's eigh
+    to rounding on covariances of metre-sized point sets, plane-like, line-like, disc-like
+    and isotropic (close eigenvalues included): eigenvalues within 1e-14 of the trace
+    [m^2]; normals within 1e-9 rad (|sin| of the angle, sign free) where the smallest
+    eigenvalue is separated from the next by more than 1e-3 of the trace."""
+    from perception.planes.scanline_fit import covariance_eigen
+
+    rng = np.random.default_rng(5)
+    covs = []
+    spreads = ((1.0, 0.5, 0.01), (1.0, 0.3, 1e-4), (0.3, 0.1, 0.005), (1.0, 0.7, 0.4))
+    for spread in spreads + ((2.0, 0.01, 0.01), (0.5, 0.5, 0.01), (0.5, 0.5, 0.5)):
+        for _ in range(40):
+            Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            p = rng.normal(size=(200, 3)) * spread @ Q.T
+            covs.append(np.cov(p.T, bias=True))
+    for lam in ((1e-4, 1e-4, 2.0), (1e-4, 0.25, 0.25), (0.25, 0.25, 0.25)):  # exact [m^2]
+        for _ in range(20):
+            Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+            covs.append(Q @ np.diag(lam) @ Q.T)
+    covs.append(np.zeros((3, 3)))
+    covs = np.array(covs)
+    vals, vecs, root = covariance_eigen(covs)
+    w, v = np.linalg.eigh(covs)
+    scale = np.trace(covs, axis1=1, axis2=2)[:, None] + 1e-300
+    np.testing.assert_allclose(vals / scale, np.clip(w, 0.0, None) / scale, atol=1e-14, rtol=0)
+    np.testing.assert_array_equal(root, np.sqrt(vals[:, 0]))
+    np.testing.assert_allclose(np.linalg.norm(vecs[:, :, 0], axis=1), 1.0, atol=1e-15)
+    apart = (w[:, 1] - w[:, 0]) > 1e-3 * scale[:, 0]
+    assert apart.sum() > 200
+    sin = np.linalg.norm(np.cross(vecs[apart, :, 0], v[apart, :, 0]), axis=1)
+    np.testing.assert_allclose(sin, 0.0, atol=1e-9)

@@ -339,7 +339,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
             min_extent=cfg.fit_erosion_min_extent,
         )
     planes, labels = build_planes(
-        pts, idx, lab, num, cloud.origins, cfg.min_plane_points, fitted=fitted
+        pts, idx, lab, num, cloud.origins, cfg.min_plane_points, fitted=fitted, eigen="jacobi"
     )
     t4 = time.perf_counter()
     extra = {

@@ -261,3 +261,82 @@ def region_planes(R, floor):
         normals[k, 0], normals[k, 1], normals[k, 2] = nx, ny, nz
         offsets[k], sigmas[k] = off, sig
     return normals, offsets, sigmas, np.maximum(sigmas, floor)
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobi_rotate(A, V, p, q):
+    """One Jacobi rotation of the symmetric 3x3 ``A`` zeroing ``A[p, q]`` (Rutishauser's
+    update, as in Golub & Van Loan, "Matrix Computations", Sec. 8.5), accumulated in
+    ``V``."""
+    apq = A[p, q]
+    if apq == 0.0:
+        return
+    theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+    if abs(theta) > 1e150:
+        t = 0.5 / theta
+    else:
+        t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+        if theta < 0.0:
+            t = -t
+    c = 1.0 / math.sqrt(t * t + 1.0)
+    s = t * c
+    tau = s / (1.0 + c)
+    A[p, p] -= t * apq
+    A[q, q] += t * apq
+    A[p, q] = A[q, p] = 0.0
+    r = 3 - p - q
+    arp, arq = A[r, p], A[r, q]
+    A[r, p] = A[p, r] = arp - s * (arq + tau * arp)
+    A[r, q] = A[q, r] = arq + s * (arp - tau * arq)
+    for i in range(3):
+        vip, viq = V[i, p], V[i, q]
+        V[i, p] = vip - s * (viq + tau * vip)
+        V[i, q] = viq + s * (vip - tau * viq)
+
+
+@njit(cache=True, error_model="numpy")
+def covariance_eigen(covs):
+    """Eigen-decomposition of the planes' covariances (K, 3, 3) [m^2] in one compiled loop.
+
+    What ``numpy.linalg.eigh`` (LAPACK) gives, to rounding, without its per-call and
+    per-matrix overhead for a few dozen 3x3 matrices: cyclic Jacobi rotations (Golub & Van
+    Loan, Sec. 8.5; backward stable like LAPACK's, so accurate also for close eigenvalues,
+    unlike Newton on the characteristic cubic) until the off-diagonal is below 1e-16 of
+    the diagonal (at most 30 sweeps; 3 to 5 in practice).
+
+    Returns:
+        (eigenvalues (K, 3) ascending and clipped at 0 [m^2], eigenvectors (K, 3, 1): the
+        unit eigenvector of the smallest eigenvalue as column 0 (sign arbitrary, as
+        LAPACK's), sqrt of the smallest eigenvalue (K,) [m]).
+    """
+    K = covs.shape[0]
+    vals, vecs, root = np.empty((K, 3)), np.empty((K, 3, 1)), np.empty(K)
+    A, V = np.empty((3, 3)), np.empty((3, 3))
+    for k in range(K):
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = covs[k, i, j]
+                V[i, j] = 1.0 if i == j else 0.0
+        for _ in range(30):
+            off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+            diag = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
+            if not off > 1e-32 * diag:
+                break
+            _jacobi_rotate(A, V, 0, 1)
+            _jacobi_rotate(A, V, 0, 2)
+            _jacobi_rotate(A, V, 1, 2)
+        i0 = 0
+        if A[1, 1] < A[i0, i0]:
+            i0 = 1
+        if A[2, 2] < A[i0, i0]:
+            i0 = 2
+        i2 = 2 if i0 != 2 else 1
+        i1 = 3 - i0 - i2
+        if A[i1, i1] > A[i2, i2]:
+            i1, i2 = i2, i1
+        vals[k, 0] = max(A[i0, i0], 0.0)
+        vals[k, 1] = max(A[i1, i1], 0.0)
+        vals[k, 2] = max(A[i2, i2], 0.0)
+        vecs[k, 0, 0], vecs[k, 1, 0], vecs[k, 2, 0] = V[0, i0], V[1, i0], V[2, i0]
+        root[k] = math.sqrt(vals[k, 0])
+    return vals, vecs, root

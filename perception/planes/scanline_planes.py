@@ -7,8 +7,9 @@ points instead of one numpy / Qhull round trip per plane:
 
 - the inliers' means and centred covariances in a numba kernel, which also gathers their
   coordinates into contiguous arrays (plane by plane) for the hulls; the
-  eigen-decomposition in one batched ``numpy.linalg.eigh`` call, the normals oriented in
-  one compiled loop;
+  eigen-decomposition in one batched ``numpy.linalg.eigh`` call (or, for scan-line, by
+  Jacobi rotations: :func:`~perception.planes.scanline_fit.covariance_eigen`), the normals
+  oriented in one compiled loop;
 - the hull of each plane's inliers on its plane by
   :func:`perception.planes.scanline_hull.hulls_xyz` (Andrew's monotone chain after an
   Akl-Toussaint octagon prefilter and one quickhull step), all planes in one compiled
@@ -22,7 +23,7 @@ import dataclasses
 import numpy as np
 
 from perception.planes.base import Plane
-from perception.planes.scanline_fit import njit
+from perception.planes.scanline_fit import covariance_eigen, njit
 from perception.planes.scanline_hull import hull, hull_xyz, hulls_xyz
 
 __all__ = [
@@ -222,7 +223,7 @@ def _oriented_hulls(
     return normals, offsets, polygons, vb
 
 
-def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
+def build_planes(points, idx, lab, num, origins, min_points, fitted=None, *, eigen="lapack"):
     """:class:`Plane` objects of the labelled points, as :func:`base.make_plane` builds them.
 
     Args:
@@ -238,6 +239,10 @@ def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
             plane reports that normal (turned like the inliers' fit) through its inliers'
             centroid, its rms about that plane and its hull on it (scan-line's line-mean
             fits, :mod:`~perception.planes.scanline_denoise`); None: the inliers' fits.
+        eigen: ``"lapack"``: the inliers' covariances decomposed by ``numpy.linalg.eigh``
+            (the bits of :func:`base.make_plane`); ``"jacobi"``: by
+            :func:`~perception.planes.scanline_fit.covariance_eigen` in the same compiled
+            loop for all planes (the same to rounding, without numpy's overhead).
 
     Returns:
         (planes in label order, labels (N,) int32 indexing them, -1 for none).
@@ -248,9 +253,12 @@ def build_planes(points, idx, lab, num, origins, min_points, fitted=None):
     )
     if len(centroids) == 0:
         return [], labels
-    eigvals, eigvecs = np.linalg.eigh(covs)  # LAPACK's compiled once in numpy, not in numba
-    eigvals = np.clip(eigvals, 0.0, None)
-    rms = np.sqrt(eigvals[:, 0])
+    if eigen == "jacobi":
+        eigvals, eigvecs, rms = covariance_eigen(covs)
+    else:
+        eigvals, eigvecs = np.linalg.eigh(covs)  # LAPACK's compiled once in numpy
+        eigvals = np.clip(eigvals, 0.0, None)
+        rms = np.sqrt(eigvals[:, 0])
     if fitted is None:
         fitted = (np.zeros((0, 3)), np.zeros(0, np.bool_))
     normals, offsets, polygons, vb = _oriented_hulls(
