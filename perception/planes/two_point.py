@@ -81,6 +81,7 @@ from perception.planes.two_point_slicing import (
     grid_components,
     slice_along,
 )
+from perception.planes.two_point_strips import hand_back_strips
 
 
 def find_segments(
@@ -212,6 +213,9 @@ def segment(
                 groups = remerge(points, groups, config, voxels)
             timings["reassign"] = time.perf_counter() - t0
     groups = [np.sort(g) for g in groups if len(g) >= config.min_cluster_size]
+    if voxels is not None:
+        groups = hand_back_strips(points, groups, config, voxels)
+        timings["strips"] = time.perf_counter() - t0
     groups.sort(key=lambda g: (-len(g), int(g[0])))
     # The planes make_plane builds (fit, orientation, hull), for all planes in one pass,
     # each plane's normal and offset fitted without its border strips.

@@ -125,6 +125,13 @@ class TwoPointConfig:
     border_min_core: float = 0.5
     """A plane keeps the fit over all its inliers when its core (inliers off the border)
     holds less than this fraction of them (ours)."""
+    strip_fraction: float | None = 0.55
+    """A plane with at least this fraction of its points within ``border_band`` of one
+    larger nearby plane at more than ``merge_angle_deg`` to it is a strip of that plane
+    and its points in the band go back to it (ours,
+    :mod:`~perception.planes.two_point_strips`); None keeps every plane."""
+    strip_host_ratio: float = 4.0
+    """The larger plane of a strip holds at least this many times its points (ours)."""
     seed: int = 0
     """Seed of the generator used when ``segment`` gets no ``rng``."""
 
@@ -160,6 +167,17 @@ class TwoPointConfig:
             ("histogram_bin", self.histogram_bin <= self.slice_thickness, "<= thickness"),
             ("min_direction_angle_deg", 0 <= self.min_direction_angle_deg < 90, "in [0, 90)"),
             ("max_eigenvalue_ratio", self.max_eigenvalue_ratio > 1, "> 1"),
+            (
+                "strip_fraction",
+                self.strip_fraction is None
+                or (
+                    isinstance(self.strip_fraction, int | float)
+                    and not isinstance(self.strip_fraction, bool)
+                    and 0 < self.strip_fraction <= 1
+                ),
+                "None or in (0, 1]",
+            ),
+            ("strip_host_ratio", self.strip_host_ratio >= 1, ">= 1"),
             ("max_rms_fraction", self.max_rms_fraction > 0, "> 0"),
             ("local_planarity", 0 < self.local_planarity <= 1, "in (0, 1]"),
             ("reassign", isinstance(self.reassign, bool), "True or False"),

@@ -1,0 +1,166 @@
+"""Strips of a larger plane that ``two_point`` found as planes of their own.
+
+Post-processing of ours after improved two-point random sampling (Kida et al.; Oßwald,
+Gutmann, Hornung and Bennewitz, Humanoids 2011, Sec. V-B, whose thresholds all stay as
+they are). A slice along one main direction that crosses a larger plane at an angle cuts
+a strip out of it: the bottom 2-4 cm of a riser in a slice just above its tread, the
+edge of a tread in a slice through the riser below it. Such a strip is planar, at least
+``min_cluster_size`` points and often not thin enough for the paper's eigenvalue test
+(a 3 cm high, 30 cm long riser foot has ``lambda3 / lambda2 ~ 100`` or less), so it can
+pass as a plane of its own, tilted or horizontal. The reassignment
+(:func:`~perception.planes.two_point_refine.reassign`) keeps it, since its own fit lies
+closer to its points than the larger plane does. As a horizontal plane it joins its
+tread's level in the stair model and carries the tread's outline past the riser: on
+the bench's lidar frames (``stairclimb bench perception --frames 4 --seed 0``,
+``seed0_tread1``) a 76-point strip of a riser's foot took the tread's outline 3-4 cm
+past the riser, over the next tread, which broke the chain of treads there.
+
+The rule: a plane most of whose points (at least ``strip_fraction`` of them) lie within
+``border_band`` of one larger plane nearby at more than ``merge_angle_deg`` (the paper's
+11 deg) to it is a strip of that plane; its points within the band go to that plane, the
+others to no plane. "Nearby" and "at an angle" are those of the border refit
+(:mod:`~perception.planes.two_point_border`): the other plane has points in the same
+block of ``reassign_cell`` voxels (the voxel and its 26 neighbours). Planes are the
+total-least-squares fits of the groups. A plane's own border strip is at most the band's
+width across its extent, so a plane of a real face (at least ``2 * border_band`` wide
+across every neighbour at an angle) keeps most of its points.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from perception.planes.two_point_config import TwoPointConfig
+from perception.planes.two_point_fit_kernels import group_planes
+from perception.planes.two_point_refine import point_voxels
+from perception.planes.two_point_voxel_kernels import voxel_planes
+
+
+@njit(cache=True)
+def strip_hosts(
+    points, order, starts, around, label, num, sizes, ratio, normals, offsets, cos_apart, band
+):
+    """Per point the nearest much larger plane nearby at an angle within ``band`` of it.
+
+    Args:
+        points: (N, 3) points [m]; order, starts, around: :func:`voxel_neighbours`.
+        label: (N,) plane per point, -1 for none; num: number of planes.
+        sizes: (P,) points per plane; ratio: only planes with at least ``ratio`` times the
+            points of the point's own plane count.
+        normals: (P, 3) unit normals; offsets: (P,) [m] (``n . p = offset``).
+        cos_apart: A plane counts when ``|n_p . n_q| < cos_apart`` (at an angle).
+        band: (P,) distance from another plane below which a point of each plane is in
+            that plane's band [m].
+
+    Returns:
+        ((N,) int64 plane per point, -1 for none and for unlabelled points; (P, P) int64
+        counts: ``[p, q]`` points of plane p whose plane is q).
+    """
+    m = len(starts) - 1
+    start, plane, _ = voxel_planes(order, starts, label, num)
+    stamp = np.full(num, -1, np.int64)
+    cand = np.empty(num, np.int64)
+    out = np.full(len(points), -1, np.int64)
+    counts = np.zeros((num, num), np.int64)
+    for v in range(m):
+        nc = 0
+        for j in range(around.shape[1]):
+            u = around[v, j]
+            if u < 0:
+                continue
+            for t in range(start[u], start[u + 1]):
+                q = plane[t]
+                if stamp[q] != v:
+                    stamp[q] = v
+                    cand[nc] = q
+                    nc += 1
+        if nc < 2:
+            continue
+        for t in range(starts[v], starts[v + 1]):
+            i = order[t]
+            p = label[i]
+            if p < 0:
+                continue
+            best = band[p]
+            for c in range(nc):
+                q = cand[c]
+                if q == p or sizes[q] < ratio * sizes[p]:
+                    continue
+                dot = (
+                    normals[p, 0] * normals[q, 0]
+                    + normals[p, 1] * normals[q, 1]
+                    + normals[p, 2] * normals[q, 2]
+                )
+                if abs(dot) >= cos_apart:
+                    continue
+                d = abs(
+                    points[i, 0] * normals[q, 0]
+                    + points[i, 1] * normals[q, 1]
+                    + points[i, 2] * normals[q, 2]
+                    - offsets[q]
+                )
+                if d < best:
+                    best = d
+                    out[i] = q
+            if out[i] >= 0:
+                counts[p, out[i]] += 1
+    return out, counts
+
+
+def hand_back_strips(
+    points: np.ndarray, groups: list, config: TwoPointConfig, voxels: tuple | None = None
+) -> list:
+    """Groups that are strips of a much larger plane at an angle given back to it.
+
+    Args:
+        points: (N, 3) points [m], best centred near the origin.
+        groups: Index arrays (into ``points``), sorted, one per plane, disjoint, each of at
+            least ``min_cluster_size`` points.
+        config: ``strip_fraction`` (None: groups returned as they are),
+            ``strip_host_ratio``, ``border_band``, ``trim_sigmas``, ``merge_angle_deg``,
+            ``reassign_cell``.
+        voxels: :func:`~perception.planes.two_point_refine.point_voxels` of ``points``,
+            computed when None.
+
+    Returns:
+        ``groups`` itself when no group is a strip; else the groups in their order without
+        the strips, each host with the strip points in its band added (sorted). A strip
+        whose host is itself a strip hands its points to no plane.
+    """
+    num = len(groups)
+    if config.strip_fraction is None or config.border_band == 0 or num < 2:
+        return groups
+    label = np.full(len(points), -1, dtype=np.int64)
+    for k, members in enumerate(groups):
+        label[members] = k
+    _, means, normals, eigvals = group_planes(points, label, label >= 0, num)
+    offsets = np.einsum("ij,ij->i", normals, means)
+    _, order, starts, around = voxels if voxels is not None else point_voxels(points, config)
+    sizes = np.array([len(g) for g in groups], dtype=np.int64)
+    # A strip's points lie off the larger plane by their noise, as off their own fit.
+    band = np.minimum(config.border_band, config.trim_sigmas * np.sqrt(eigvals[:, 0]))
+    host, counts = strip_hosts(
+        points, order, starts, around, label, num, sizes, float(config.strip_host_ratio),
+        normals, offsets, math.cos(math.radians(config.merge_angle_deg)), band,
+    )  # fmt: skip
+    best = np.argmax(counts, axis=1)
+    strip = counts[np.arange(num), best] >= config.strip_fraction * sizes
+    if not strip.any():
+        return groups
+    gained: dict[int, list] = {}
+    for p in np.flatnonzero(strip).tolist():
+        q = int(best[p])
+        if not strip[q]:
+            members = groups[p]
+            gained.setdefault(q, []).append(members[host[members] == q])
+    return [
+        np.sort(np.concatenate([g, *gained[k]])) if k in gained else g
+        for k, g in enumerate(groups)
+        if not strip[k]
+    ]
+
+
+__all__ = ["hand_back_strips", "strip_hosts"]
