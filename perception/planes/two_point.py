@@ -29,12 +29,14 @@ direction or their rms fills the slice; after merging, every point is reassigned
 the nearest nearby plane (the riser strips that tread slices take go back to their
 risers), and the reassigned planes are merged again by the paper's thresholds (the
 reassignment refits them: pieces the first merge kept apart may now be one plane,
-:func:`~perception.planes.two_point_refine.remerge`); finally each plane reports the fit
-of its core, without the strips within ``border_band`` of a neighbouring plane at an angle
-(:mod:`~perception.planes.two_point_border`: the creases that stereo rounds and the
-lidar's mixed pixels tilt a riser's fit over all its inliers by 2-5 deg; inliers and
-labels are unchanged). Organization is ignored, so unorganized clouds and clouds merged
-from several viewpoints work alike.
+:func:`~perception.planes.two_point_refine.remerge`); a plane lying mostly within
+``border_band`` of a much larger plane at an angle is a strip a slice cut out of it, and
+its points go back to that plane (:mod:`~perception.planes.two_point_strips`); finally
+each plane reports the fit of its core, without the strips within ``border_band`` of a
+neighbouring plane at an angle (:mod:`~perception.planes.two_point_border`: the creases
+that stereo rounds and the lidar's mixed pixels tilt a riser's fit over all its inliers by
+2-5 deg; inliers and labels are unchanged). Organization is ignored, so unorganized
+clouds and clouds merged from several viewpoints work alike.
 
 Speed (ours): directions, slices, clusters and merging run on a random subset of at most
 ``segment_max_points`` points; only the final reassignment and the second merge use every
