@@ -56,8 +56,11 @@ def _group_prefix(x, y, z, g, i, pm, pd):
     pd[0, :] = 0.0
     pd[1, :] = 0.0
     L = i - g
+    # Views of the group indexed by the loop counter: numba's negative-index wraparound
+    # code drops out of the loads (the compiler sees t >= 0; it cannot for g + t).
+    x, y, z = x[g:i], y[g:i], z[g:i]
     for t in range(L):
-        j = g + t
+        j = t
         qx, qy, qz = x[j], y[j], z[j]
         s0 += qx
         s1 += qy
@@ -234,8 +237,9 @@ def extract_lines_and_means(
             # that splits (a crease, a corner) usually fails within its first run.
             far_limit = split2 * noise2
             cur, prev, split = 0, 2, False
-            for j in range(s, e):
-                qx, qy, qz = x[j] - mx, y[j] - my, z[j] - mz
+            xs, ys, zs = x[s:e], y[s:e], z[s:e]  # indexed from 0: no wraparound code
+            for j in range(n):
+                qx, qy, qz = xs[j] - mx, ys[j] - my, zs[j] - mz
                 a2 = qx * ex + qy * ey + qz * ez
                 along = qx * ux + qy * uy + qz * uz
                 fit2 = qx * qx + qy * qy + qz * qz - along * along
@@ -264,13 +268,15 @@ def extract_lines_and_means(
             # Split at the point farthest from the chord (first to last point).
             norm = max(math.sqrt(abx * abx + aby * aby + abz * abz), 1e-300)
             cx, cy, cz = abx / norm, aby / norm, abz / norm
-            best, kbest = -np.inf, s
-            for j in range(s, e):
-                qx, qy, qz = x[j] - x[s], y[j] - y[s], z[j] - z[s]
+            best, kbest = -np.inf, 0
+            x0, y0, z0 = x[s], y[s], z[s]
+            for j in range(n):
+                qx, qy, qz = xs[j] - x0, ys[j] - y0, zs[j] - z0
                 along = qx * cx + qy * cy + qz * cz
                 chord = qx * qx + qy * qy + qz * qz - along * along
                 if chord > best:
                     best, kbest = chord, j
+            kbest += s
             k = min(max(kbest, s), e - 2)
             stack[top, 0], stack[top, 1], stack[top, 2] = k + 1, e, depth + 1
             stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2] = s, k + 1, depth + 1
