@@ -56,30 +56,29 @@ def valid_points(points, cols):
 def _block_sum(a, lo, n):
     """Sum of ``a[lo:lo + n]``, ``n <= 128``, as numpy's pairwise sum does a leaf: a plain
     loop below 8 values, else 8 accumulators combined as ``((r0 + r1) + (r2 + r3)) +
-    ((r4 + r5) + (r6 + r7))`` and then the remainder."""
+    ((r4 + r5) + (r6 + r7))`` and then the remainder. Indexes a view of the block from 0
+    (no negative-index wraparound code in the loads: half the CPU)."""
+    b = a[lo : lo + n]
     if n < 8:
         res = 0.0
-        for i in range(lo, lo + n):
-            res += a[i]
+        for i in range(n):
+            res += b[i]
         return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = lo + 8
-    stop = lo + n - n % 8
-    while i < stop:
-        r0 += a[i]
-        r1 += a[i + 1]
-        r2 += a[i + 2]
-        r3 += a[i + 3]
-        r4 += a[i + 4]
-        r5 += a[i + 5]
-        r6 += a[i + 6]
-        r7 += a[i + 7]
-        i += 8
+    r0, r1, r2, r3 = b[0], b[1], b[2], b[3]
+    r4, r5, r6, r7 = b[4], b[5], b[6], b[7]
+    stop = n - n % 8
+    for i in range(8, stop, 8):
+        r0 += b[i]
+        r1 += b[i + 1]
+        r2 += b[i + 2]
+        r3 += b[i + 3]
+        r4 += b[i + 4]
+        r5 += b[i + 5]
+        r6 += b[i + 6]
+        r7 += b[i + 7]
     res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < lo + n:
-        res += a[i]
-        i += 1
+    for i in range(stop, n):
+        res += b[i]
     return res
 
 
@@ -136,17 +135,19 @@ def valid_centred(points, cols):
     idx, row, col = np.empty(n, np.int64), np.empty(n, np.int32), np.empty(n, np.int32)
     x, y, z = np.empty(n), np.empty(n), np.empty(n)
     where = np.empty(n, np.int32)
-    j = 0
+    # Row views indexed by the column and an unsigned output counter: no negative-index
+    # wraparound code in the loads and stores (the compiler cannot see r * cols + c >= 0).
+    j = np.uint64(0)
     for r in range(n // cols):
+        prow, wrow = points[r * cols : (r + 1) * cols], where[r * cols : (r + 1) * cols]
         for c in range(cols):
-            i = r * cols + c
-            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+            px, py, pz = prow[c, 0], prow[c, 1], prow[c, 2]
             if _finite(px, py, pz):
-                idx[j], row[j], col[j], x[j], y[j], z[j] = i, r, c, px, py, pz
-                where[i] = j
-                j += 1
+                idx[j], row[j], col[j], x[j], y[j], z[j] = r * cols + c, r, c, px, py, pz
+                wrow[c] = j
+                j += np.uint64(1)
             else:
-                where[i] = -1
+                wrow[c] = -1
     for i in range(n // cols * cols, n):
         where[i] = -1
     if j > 0:
