@@ -98,18 +98,20 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
             continue
         f = fill[k]
         s0, s1, s2 = sums[k, 0], sums[k, 1], sums[k, 2]
+        # Unsigned indices (all are >= 0): no negative-index wraparound code per access.
+        fu = np.uint64(f)
         while p < npts and lab[p] == kl:
-            i = idx[p]
+            i = np.uint64(idx[p])
             px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-            members[f] = i
-            X[f], Y[f], Z[f] = px, py, pz
-            f += 1
+            members[fu] = i
+            X[fu], Y[fu], Z[fu] = px, py, pz
+            fu += np.uint64(1)
             labels[i] = k
             s0 += px
             s1 += py
             s2 += pz
             p += 1
-        fill[k] = f
+        fill[k] = f + np.int64(fu - np.uint64(f))
         sums[k, 0], sums[k, 1], sums[k, 2] = s0, s1, s2
     centroids = np.zeros((K, 3))
     covs = np.zeros((K, 3, 3))
@@ -118,8 +120,13 @@ def plane_arrays(points, origins, idx, lab, num, min_points):
         n = bounds[k + 1] - bounds[k]
         cx, cy, cz = sums[k, 0] / n, sums[k, 1] / n, sums[k, 2] / n
         sxx = sxy = sxz = syy = syz = szz = 0.0
-        for t in range(bounds[k], bounds[k + 1]):
-            dx, dy, dz = X[t] - cx, Y[t] - cy, Z[t] - cz
+        Xk, Yk, Zk = (
+            X[bounds[k] : bounds[k + 1]],
+            Y[bounds[k] : bounds[k + 1]],
+            Z[bounds[k] : bounds[k + 1]],
+        )
+        for t in range(n):  # views indexed from 0: no wraparound code
+            dx, dy, dz = Xk[t] - cx, Yk[t] - cy, Zk[t] - cz
             sxx += dx * dx
             sxy += dx * dy
             sxz += dx * dz
