@@ -325,10 +325,13 @@ def refine_points(
         if k < 0:
             continue
         nx, ny, nz, off = normals[k, 0], normals[k, 1], normals[k, 2], offsets[k]
-        for p in range(st[i], en[i]):
-            d = abs(x[p] * nx + y[p] * ny + z[p] * nz - off)
+        # Views of the segment indexed from 0: no negative-index wraparound code.
+        s0, s1 = st[i], en[i]
+        xs, ys, zs, ls, ds = x[s0:s1], y[s0:s1], z[s0:s1], lab[s0:s1], dist[s0:s1]
+        for p in range(s1 - s0):
+            d = abs(xs[p] * nx + ys[p] * ny + zs[p] * nz - off)
             if d <= thr[k]:
-                lab[p], dist[p] = k, d
+                ls[p], ds[p] = k, d
         is_end[st[i]], is_end[en[i] - 1] = True, True
     gap2 = gap * gap
     nw = len(where)
@@ -353,13 +356,14 @@ def refine_points(
                     qi = idx[p] + (cols if o == 2 else -cols)
                     if qi < 0 or qi >= nw:
                         continue
-                    nb = where[qi]
+                    nb = where[np.uint64(qi)]
                     if nb < 0:
                         continue
-                k = lab[nb]
+                nu = np.uint64(nb)  # >= 0 here: no wraparound code in the loads
+                k = lab[nu]
                 if k < 0 or k == bk:
                     continue
-                dx, dy, dz = x[p] - x[nb], y[p] - y[nb], z[p] - z[nb]
+                dx, dy, dz = x[p] - x[nu], y[p] - y[nu], z[p] - z[nu]
                 if dx * dx + dy * dy + dz * dz > gap2:
                     continue
                 d = abs(
