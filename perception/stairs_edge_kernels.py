@@ -237,4 +237,26 @@ def line_offsets(P, nx, ny, c):
     return near, total / P.shape[0]
 
 
-__all__ = ["band_extent", "line_offsets", "riser_extents", "riser_heights", "straight_side"]
+@njit(cache=True, error_model="numpy")
+def support_offset(P, nx, ny):
+    """The largest ``nx x + ny y`` over outline vertices ``P`` (V >= 1, 2) [m]: the offset
+    ``c`` of the supporting line ``n . q = c``, as the plain-Python
+    ``max([nx * x + ny * y for x, y in poly])`` of :func:`perception.stairs_edges.hull_line`
+    and :func:`perception.stairs_treads.edge_lines` before this kernel (the first of equal
+    values; a later value replaces it only when greater, so a leading NaN stays)."""
+    best = nx * P[0, 0] + ny * P[0, 1]
+    for i in range(1, P.shape[0]):
+        v = nx * P[i, 0] + ny * P[i, 1]
+        if v > best:
+            best = v
+    return best
+
+
+__all__ = [
+    "band_extent",
+    "line_offsets",
+    "riser_extents",
+    "riser_heights",
+    "straight_side",
+    "support_offset",
+]

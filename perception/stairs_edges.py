@@ -27,6 +27,7 @@ from perception.stairs_edge_kernels import (
     riser_extents,
     riser_heights,
     straight_side,
+    support_offset,
 )
 from perception.stairs_outline import Level
 from perception.stairs_risers import crease_angle
@@ -231,7 +232,7 @@ def hull_line(
         return None
     h = math.hypot(nx, ny)  # Python's hypot (the compiled one is the C library's)
     nx, ny = nx / h, ny / h
-    c = max([nx * x + ny * y for x, y in lv.poly_list()])  # a list: faster than a generator
+    c = support_offset(lv.poly, nx, ny)  # the farthest vertex along n (compiled)
     return nx, ny, c, total
 
 

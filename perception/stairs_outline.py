@@ -94,7 +94,6 @@ class Level:
         "weight",
         "lengths",
         "normals",
-        "_list",
     )
 
     def __init__(self, planes: list[Plane]):
@@ -114,7 +113,6 @@ class Level:
         self.z = pz
         self.cxy = (px, py)
         self.normals = self.lengths = None
-        self._list = None
 
     @property
     def poly(self) -> np.ndarray:
@@ -127,14 +125,8 @@ class Level:
 
     @poly.setter
     def poly(self, value: np.ndarray) -> None:
-        self._poly, self._list = value, None
+        self._poly = value
         self.normals = self.lengths = None
-
-    def poly_list(self) -> list:
-        """The outline as a list of [x, y] (cached)."""
-        if self._list is None:
-            self._list = self.poly.tolist()
-        return self._list
 
     def z_at(self, q):
         """Height of the level's plane above xy points (..., 2) [m]."""
@@ -205,14 +197,14 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
     if status == PREPARED:  # the common case, in one pass (a fixed outline's are O's)
         for lv, poly, (flip, _, fixed, lo, c) in zip(levels, polys, rows, strict=True):
             if fixed:
-                lv._poly, lv._list = O[lo : lo + c], None
+                lv._poly = O[lo : lo + c]
             elif flip:
-                lv._poly, lv._list = poly[::-1], None
+                lv._poly = poly[::-1]
             lv.lengths, lv.normals = length[lo : lo + c], N[lo : lo + c]
         return (O, N, ints[:, 3], ints[:, 4]) if L == everyone else None
     for k, row in enumerate(rows):
         if row[0]:
-            levels[k]._poly, levels[k]._list = polys[k][::-1], None
+            levels[k]._poly = polys[k][::-1]
     if status == REPEATED:  # repeated vertices (rare)
         return _prepare_each(levels)
     if status == NOT_HULLED:  # hulls by scipy's Qhull (convex_hull_xy), then a second pass
@@ -222,12 +214,12 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
             if row[1]:
                 hull = convex_hull_xy(levels[k].poly)
                 if len(hull) >= 3:
-                    levels[k]._poly, levels[k]._list = hull, None
+                    levels[k]._poly = hull
         batch = prepare_outlines(levels, convex=True)
         return batch if L == everyone else None
     for k, (_, _, fixed, lo, c) in enumerate(rows):  # STILL_DENTED: the rest, one by one
         if fixed:
-            levels[k]._poly, levels[k]._list = O[lo : lo + c], None
+            levels[k]._poly = O[lo : lo + c]
     return _prepare_each(levels)
 
 

@@ -30,6 +30,7 @@ import math
 import statistics
 
 from perception.stairs_config import StairConfig
+from perception.stairs_edge_kernels import support_offset
 from perception.stairs_edges import edge_segment, hull_line, riser_line
 from perception.stairs_outline import Level
 
@@ -96,7 +97,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 reliable = False
                 c, s_ = math.cos(last_turn), math.sin(last_turn)
                 bx, by = c * line_f[0] - s_ * line_f[1], s_ * line_f[0] + c * line_f[1]
-                line_b = (bx, by, max([bx * x + by * y for x, y in lv.poly_list()]))
+                line_b = (bx, by, support_offset(lv.poly, bx, by))
         if reliable:
             last_turn = math.atan2(
                 line_f[0] * line_b[1] - line_f[1] * line_b[0],

@@ -302,6 +302,25 @@ def test_band_extent_equals_the_python_loop():
     assert seen_empty and seen_band
 
 
+def test_support_offset_equals_python_max():
+    """The supporting line's offset equals the plain-Python ``max`` of the list the kernel
+    replaced (exact) on contiguous, reversed and sliced outlines, with Python's NaN
+    behaviour (a leading NaN stays, a later one is passed over)."""
+    from perception.stairs_edge_kernels import support_offset
+
+    rng = np.random.default_rng(11)
+    for pts in _random_point_sets(rng, 100):
+        poly = _hull_reference(pts)
+        for view in (poly, poly[::-1], np.column_stack([poly, poly[:, :1]])[:, :2]):
+            a = rng.uniform(-np.pi, np.pi)
+            nx, ny = float(np.cos(a)), float(np.sin(a))
+            ref = max([nx * x + ny * y for x, y in view.tolist()])
+            assert support_offset(view, nx, ny) == ref
+    pts = np.array([[np.nan, 0.0], [1.0, 2.0], [3.0, -1.0]])
+    assert np.isnan(support_offset(pts, 0.6, 0.8))
+    assert support_offset(pts[::-1], 0.6, 0.8) == max(0.6 * 3.0 - 0.8, 0.6 + 1.6)
+
+
 def test_projection_extents_equal_numpy():
     """Narrowest and longest widths of projection tables equal numpy's max / min
     reductions (exact), NaN propagating."""
