@@ -110,3 +110,15 @@ def test_covariance_eigen_is_eigh_to_rounding():
     assert apart.sum() > 200
     sin = np.linalg.norm(np.cross(vecs[apart, :, 0], v[apart, :, 0]), axis=1)
     np.testing.assert_allclose(sin, 0.0, atol=1e-9)
+
+
+def test_distinct_is_numpy_unique():
+    """_distinct (marks in a table of flags or a sort, by the bound) gives np.unique of the
+    codes (exact integers)."""
+    from perception.planes.scanline_refine import _distinct
+
+    rng = np.random.default_rng(9)
+    for num, n in ((5, 3), (90, 600), (130, 1100), (400, 50), (1, 0)):
+        codes = rng.integers(0, num * num, n).astype(np.int64)
+        for bound in (0, num * num):
+            np.testing.assert_array_equal(_distinct(codes, bound), np.unique(codes))

@@ -75,8 +75,25 @@ def compact(label):
 
 
 @njit(cache=True, error_model="numpy")
-def _distinct(codes):
-    """The distinct values of int64 ``codes`` (< 2**53), ascending."""
+def _distinct(codes, bound=0):
+    """The distinct values of int64 ``codes`` (< 2**53), ascending.
+
+    With ``bound`` (all codes in ``[0, bound)``) not much larger than the number of codes,
+    by marks in a table of ``bound`` flags and one scan (O(bound), no sort); else by a
+    sort.
+    """
+    n = len(codes)
+    if 0 < bound <= 32 * n + 8192:
+        seen = np.zeros(bound, np.bool_)
+        for t in range(n):
+            seen[codes[t]] = True
+        out = np.empty(n, np.int64)
+        k = 0
+        for v in range(bound):
+            if seen[v]:
+                out[k] = v
+                k += 1
+        return out[:k]
     out = np.empty(len(codes), np.int64)
     k = 0
     for t in argsort_positive(codes.astype(np.float64)):  # codes a * num + b > 0
@@ -116,7 +133,7 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge)
         if la >= 0 and lb >= 0 and la != lb:
             codes[nc] = min(la, lb) * num + max(la, lb)
             nc += 1
-    pairs = _distinct(codes[:nc])  # a * num + b, a < b, ascending
+    pairs = _distinct(codes[:nc], num * num)  # a * num + b, a < b, ascending
     root = np.arange(num)  # region each label has merged into
     mw = np.empty(10)
     # Each region's plane normal, fitted when first needed and again after its moments
@@ -165,7 +182,7 @@ def merge(m, label, num, src, dst, st, en, merge_factor, sigma_floor, cos_merge)
             if a != b:
                 codes[nc] = min(a, b) * num + max(a, b)
                 nc += 1
-        pairs = _distinct(codes[:nc])
+        pairs = _distinct(codes[:nc], num * num)
     for i in range(len(label)):
         if label[i] >= 0:
             label[i] = root[label[i]]
