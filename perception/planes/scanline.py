@@ -54,7 +54,8 @@ compiled call, :mod:`~perception.planes.scanline_stages`),
 :mod:`~perception.planes.scanline_refine` (step 4), :mod:`~perception.planes.scanline_denoise`
 (line-mean fits) and
 :mod:`~perception.planes.scanline_planes` (the :class:`Plane` objects: fits and convex
-hulls as :func:`perception.planes.base.make_plane` computes them, the hulls in
+hulls as :func:`perception.planes.base.make_plane` computes them, to rounding: the
+covariances decomposed by Jacobi rotations, not LAPACK; the hulls in
 :mod:`~perception.planes.scanline_hull`) and :mod:`~perception.planes.scanline_sort` (the
 one stable sort the kernels share).
 :mod:`~perception.planes.scanline_bench` times it. The first call of a process loads the
