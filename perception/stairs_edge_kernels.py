@@ -169,6 +169,51 @@ def band_extent(P, nx, ny, c, band):
 
 
 @njit(cache=True, error_model="numpy")
+def bounded_edge(P, nx, ny, c, band, has_riser, rnx, rny, rc, r0, r1):
+    """Stage 4's edge segment: :func:`band_extent` of the line ``n . q = c``, bounded by a
+    riser's ends (``has_riser``), and its end points.
+
+    The Python of :func:`perception.stairs_edges.edge_segment` before this kernel, in the
+    same operations and order: the riser's ends along ``d = (-ny, nx)`` as
+    ``Riser.ends_along`` (``b = r_n c_r``, ``e = (b_x - r_ny t) d_x + (b_y + r_nx t) d_y``
+    for ``t`` = ``r0``, ``r1``), ``t0, t1 = min(t0, e0, e1), max(t1, e0, e1)`` with Python's
+    ``min`` / ``max`` (``min(e0, e1)`` ... without band vertices; all vertices' extent
+    without a riser either), and the end points ``(nx c - ny t, ny c + nx t)``.
+
+    Args:
+        P: Outline vertices (V, 2) [m].
+        nx, ny, c: The edge line (unit ``n``) [m].
+        band: ``StairConfig.edge_band`` [m].
+        has_riser: Whether the riser arguments are used.
+        rnx, rny, rc: The riser's xy line ``r_n . q = c_r`` [m].
+        r0, r1: Extent of its top (front edge) or bottom (back edge) along its line [m].
+
+    Returns:
+        ``(x0, y0, x1, y1, far)``: the end points ordered along ``d`` and the outline's
+        largest distance beyond the line [m].
+    """
+    found, t0, t1, a0, a1, far = band_extent(P, nx, ny, c, band)
+    if has_riser:
+        dx, dy = -ny, nx
+        bx, by = rnx * rc, rny * rc
+        e0 = (bx - rny * r0) * dx + (by + rnx * r0) * dy
+        e1 = (bx - rny * r1) * dx + (by + rnx * r1) * dy
+        if not found:
+            t0 = t1 = e0
+        elif e0 < t0:
+            t0 = e0
+        if e1 < t0:
+            t0 = e1
+        if found and e0 > t1:
+            t1 = e0
+        if e1 > t1:
+            t1 = e1
+    elif not found:
+        t0, t1 = a0, a1
+    return nx * c - ny * t0, ny * c + nx * t0, nx * c - ny * t1, ny * c + nx * t1, far
+
+
+@njit(cache=True, error_model="numpy")
 def straight_side(N, length, ox, oy, window, merge):
     """The straight side of an outline facing ``(ox, oy)``: its edges' summed normal and length.
 
@@ -254,6 +299,7 @@ def support_offset(P, nx, ny):
 
 __all__ = [
     "band_extent",
+    "bounded_edge",
     "line_offsets",
     "riser_extents",
     "riser_heights",

@@ -22,7 +22,7 @@ import numpy as np
 from perception.planes.base import Plane
 from perception.stairs_config import StairConfig
 from perception.stairs_edge_kernels import (
-    band_extent,
+    bounded_edge,
     line_offsets,
     riser_extents,
     riser_heights,
@@ -240,20 +240,18 @@ def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bo
     """Stage 4: the edge line bounded by the outline vertices near it and the riser's ends.
 
     Returns ((x0, y0), (x1, y1), far): endpoints ordered along ``d = perp(n)`` and the
-    outline's largest distance beyond the line along ``n`` [m]. The vertices' pass is
-    compiled (:func:`perception.stairs_kernels.band_extent`).
+    outline's largest distance beyond the line along ``n`` [m]. Compiled in one pass
+    (:func:`perception.stairs_edge_kernels.bounded_edge`: the vertices within ``band``,
+    the riser's ends as :meth:`Riser.ends_along`, the first of equal values kept).
     """
     nx, ny, c = line
-    found, t0, t1, a0, a1, far = band_extent(lv.poly, nx, ny, c, band)
-    if riser is not None:
-        e0, e1 = riser.ends_along((-ny, nx), top=front)
-        # min / max over [band vertices..., e0, e1], the first of equal values kept
-        t0, t1 = (min(t0, e0, e1), max(t1, e0, e1)) if found else (min(e0, e1), max(e0, e1))
-    elif not found:
-        t0, t1 = a0, a1
-    p0 = (nx * c - ny * t0, ny * c + nx * t0)
-    p1 = (nx * c - ny * t1, ny * c + nx * t1)
-    return p0, p1, far
+    if riser is None:
+        x0, y0, x1, y1, far = bounded_edge(lv.poly, nx, ny, c, band, False, 0.0, 0.0, 0.0, 0.0, 0.0)
+    else:
+        (rnx, rny), rc = riser.n_xy, riser.c_xy
+        r0, r1 = riser.top if front else riser.bottom
+        x0, y0, x1, y1, far = bounded_edge(lv.poly, nx, ny, c, band, True, rnx, rny, rc, r0, r1)
+    return (x0, y0), (x1, y1), far
 
 
 def share_outline_edges(

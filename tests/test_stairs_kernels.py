@@ -302,6 +302,53 @@ def test_band_extent_equals_the_python_loop():
     assert seen_empty and seen_band
 
 
+def _edge_reference(P, line, riser, band):
+    """The Python of stairs_edges.edge_segment before bounded_edge (riser: its xy line
+    and its top or bottom extent, or None)."""
+    from perception.stairs_edge_kernels import band_extent
+
+    nx, ny, c = line
+    found, t0, t1, a0, a1, far = band_extent(P, nx, ny, c, 0.05)
+    if riser is not None:
+        (rnx, rny, rc), (r0, r1) = riser
+        d = (-ny, nx)
+        bx, by = rnx * rc, rny * rc
+        e0 = (bx - rny * r0) * d[0] + (by + rnx * r0) * d[1]
+        e1 = (bx - rny * r1) * d[0] + (by + rnx * r1) * d[1]
+        t0, t1 = (min(t0, e0, e1), max(t1, e0, e1)) if found else (min(e0, e1), max(e0, e1))
+    elif not found:
+        t0, t1 = a0, a1
+    return (nx * c - ny * t0, ny * c + nx * t0, nx * c - ny * t1, ny * c + nx * t1, far)
+
+
+def test_bounded_edge_equals_the_python_segment():
+    """Edge segments with and without a riser, with and without vertices in the band,
+    equal the Python they replaced (exact), on contiguous and sliced outlines."""
+    from perception.stairs_edge_kernels import bounded_edge
+
+    rng = np.random.default_rng(12)
+    seen = set()
+    for pts in _random_point_sets(rng, 100):
+        poly = _hull_reference(pts)
+        for view in (poly, np.column_stack([poly, poly[:, :1]])[:, :2]):
+            a, b = rng.uniform(-np.pi, np.pi, 2)
+            nx, ny = float(np.cos(a)), float(np.sin(a))
+            c = float(view[0] @ [nx, ny]) + float(rng.uniform(-0.3, 0.3))
+            riser = (
+                (float(np.cos(b)), float(np.sin(b)), float(rng.normal())),
+                tuple(sorted(rng.normal(size=2).tolist())),
+            )
+            for r in (None, riser):
+                ref = _edge_reference(view, (nx, ny, c), r, 0.05)
+                if r is None:
+                    got = bounded_edge(view, nx, ny, c, 0.05, False, 0.0, 0.0, 0.0, 0.0, 0.0)
+                else:
+                    got = bounded_edge(view, nx, ny, c, 0.05, True, *r[0], *r[1])
+                np.testing.assert_array_equal(got, ref)  # exact, NaN included
+                seen.add((r is None, bool(np.isfinite(ref[0]))))
+    assert (False, True) in seen and (True, True) in seen
+
+
 def test_support_offset_equals_python_max():
     """The supporting line's offset equals the plain-Python ``max`` of the list the kernel
     replaced (exact) on contiguous, reversed and sliced outlines, with Python's NaN
