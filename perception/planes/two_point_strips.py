@@ -23,7 +23,17 @@ others to no plane. "Nearby" and "at an angle" are those of the border refit
 block of ``reassign_cell`` voxels (the voxel and its 26 neighbours). Planes are the
 total-least-squares fits of the groups. A plane's own border strip is at most the band's
 width across its extent, so a plane of a real face (at least ``2 * border_band`` wide
-across every neighbour at an angle) keeps most of its points.
+across every neighbour at an angle) keeps most of its points. The host must hold at least
+``strip_host_ratio`` (4) times the strip's points and the band shrinks to 3 rms of the
+strip's own fit: on the PPE test_500 cloud a 435-point fragment of a face lay half within
+2 cm of its 6x larger neighbour, and with a host ratio of 1 (or a fraction of 0.5) the
+neighbour took it and fell below Hoover's 80 % (20/38 -> 19/38 correct).
+
+Effect (depth row, mean over ``TwoPointConfig.seed`` 0-4 on the bench frames, ``--repeats
+1``): lidar 1.10 -> 1.05 cm, stereo 0.78 -> 0.68 cm; over seeds 5-9, lidar 1.25 -> 1.39
+and stereo 0.65 -> 0.66 cm: on the lidar the gain is within the seed spread. A host that
+takes a strip may grow past its own face's extent (seed 9: a riser took points below the
+tread under it and the stair model no longer took it for that tread's riser).
 """
 
 from __future__ import annotations
