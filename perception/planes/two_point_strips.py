@@ -17,8 +17,9 @@ past the riser, over the next tread, which broke the chain of treads there.
 
 The rule: a plane most of whose points (at least ``strip_fraction`` of them) lie within
 ``border_band`` of one larger plane nearby at more than ``merge_angle_deg`` (the paper's
-11 deg) to it is a strip of that plane; its points within the band go to that plane, the
-others to no plane. "Nearby" and "at an angle" are those of the border refit
+11 deg) to it is a strip of that plane; its points within the band and inside the box of
+that plane's own points along its in-plane principal axes go to that plane, the others to
+no plane. "Nearby" and "at an angle" are those of the border refit
 (:mod:`~perception.planes.two_point_border`): the other plane has points in the same
 block of ``reassign_cell`` voxels (the voxel and its 26 neighbours). Planes are the
 total-least-squares fits of the groups. A plane's own border strip is at most the band's
@@ -31,9 +32,11 @@ neighbour took it and fell below Hoover's 80 % (20/38 -> 19/38 correct).
 
 Effect (depth row, mean over ``TwoPointConfig.seed`` 0-4 on the bench frames, ``--repeats
 1``): lidar 1.10 -> 1.05 cm, stereo 0.78 -> 0.68 cm; over seeds 5-9, lidar 1.25 -> 1.39
-and stereo 0.65 -> 0.66 cm: on the lidar the gain is within the seed spread. A host that
-takes a strip may grow past its own face's extent (seed 9: a riser took points below the
-tread under it and the stair model no longer took it for that tread's riser).
+and stereo 0.65 -> 0.66 cm, when every strip point in the band went to the host: a host
+grew past its own face (seed 9: a riser took points below the tread under it, and the
+stair model no longer took it for that tread's riser). Points join only inside the
+host's extent since: seeds 0-4 lidar 1.03, stereo 0.69 cm; seeds 5-9 lidar 1.24, stereo
+0.65 cm (without the rule 1.25 and 0.65).
 """
 
 from __future__ import annotations
@@ -137,8 +140,9 @@ def hand_back_strips(
 
     Returns:
         ``groups`` itself when no group is a strip; else the groups in their order without
-        the strips, each host with the strip points in its band added (sorted). A strip
-        whose host is itself a strip hands its points to no plane.
+        the strips, each host with the strip points in its band and inside its extent
+        (:func:`within_extent`) added (sorted). A strip whose host is itself a strip hands
+        its points to no plane.
     """
     num = len(groups)
     if config.strip_fraction is None or config.border_band == 0 or num < 2:
@@ -166,11 +170,29 @@ def hand_back_strips(
         if not strip[q]:
             members = groups[p]
             gained.setdefault(q, []).append(members[host[members] == q])
-    return [
-        np.sort(np.concatenate([g, *gained[k]])) if k in gained else g
-        for k, g in enumerate(groups)
-        if not strip[k]
-    ]
+    out = []
+    for k, g in enumerate(groups):
+        if strip[k]:
+            continue
+        if k in gained:
+            added = np.concatenate(gained[k])
+            g = np.sort(np.concatenate([g, added[within_extent(points, g, added)]]))
+        out.append(g)
+    return out
 
 
-__all__ = ["hand_back_strips", "strip_hosts"]
+def within_extent(points: np.ndarray, members: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Mask of the ``query`` points inside the extent of the plane of ``members``: the box
+    of its points along its two in-plane principal axes (a strip's points join their host
+    only where the host already is, so a host never grows past its own face)."""
+    X = points[members]
+    centre = X.mean(axis=0)
+    D = X - centre
+    _, axes = np.linalg.eigh(D.T @ D)
+    inplane = axes[:, 1:]  # the two largest principal axes
+    own = D @ inplane
+    q = (points[query] - centre) @ inplane
+    return np.all((q >= own.min(axis=0)) & (q <= own.max(axis=0)), axis=1)
+
+
+__all__ = ["hand_back_strips", "strip_hosts", "within_extent"]
