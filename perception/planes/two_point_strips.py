@@ -181,18 +181,49 @@ def hand_back_strips(
     return out
 
 
+@njit(cache=True)
 def within_extent(points: np.ndarray, members: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Mask of the ``query`` points inside the extent of the plane of ``members``: the box
     of its points along its two in-plane principal axes (a strip's points join their host
-    only where the host already is, so a host never grows past its own face)."""
-    X = points[members]
-    centre = X.mean(axis=0)
-    D = X - centre
-    _, axes = np.linalg.eigh(D.T @ D)
-    inplane = axes[:, 1:]  # the two largest principal axes
-    own = D @ inplane
-    q = (points[query] - centre) @ inplane
-    return np.all((q >= own.min(axis=0)) & (q <= own.max(axis=0)), axis=1)
+    only where the host already is, so a host never grows past its own face).
+
+    Args:
+        points: (N, 3) points [m], best centred near the origin.
+        members: Indices of the plane's points; query: indices of the points to test.
+
+    Returns:
+        (len(query),) bool.
+    """
+    centre = np.zeros(3)
+    for i in members:
+        for a in range(3):
+            centre[a] += points[i, a]
+    centre /= len(members)
+    scatter = np.zeros((3, 3))
+    for i in members:
+        for a in range(3):
+            for b in range(3):
+                scatter[a, b] += (points[i, a] - centre[a]) * (points[i, b] - centre[b])
+    _, axes = np.linalg.eigh(scatter)
+    lo = np.full(2, np.inf)
+    hi = np.full(2, -np.inf)
+    for i in members:
+        for k in range(2):
+            c = 0.0
+            for a in range(3):
+                c += (points[i, a] - centre[a]) * axes[a, k + 1]
+            lo[k] = min(lo[k], c)
+            hi[k] = max(hi[k], c)
+    out = np.ones(len(query), np.bool_)
+    for j in range(len(query)):
+        i = query[j]
+        for k in range(2):
+            c = 0.0
+            for a in range(3):
+                c += (points[i, a] - centre[a]) * axes[a, k + 1]
+            if c < lo[k] or c > hi[k]:
+                out[j] = False
+    return out
 
 
 __all__ = ["hand_back_strips", "strip_hosts", "within_extent"]
