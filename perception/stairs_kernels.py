@@ -72,9 +72,8 @@ def monotone_chain(P):
 
 PREPARED, REPEATED, NOT_HULLED, STILL_DENTED = 0, 1, 2, 3
 """Outcomes of :func:`prepare_batch`: edges stored; a repeated vertex (length < 1e-9 m);
-a dented outline the kernel does not hull (more than ``hull_max`` vertices: scipy's Qhull
-in :func:`perception.stairs_outline.convex_hull_xy`); a hull still dented or with a
-repeated vertex."""
+a dented outline the kernel does not hull (more than ``hull_max`` vertices: the caller's
+to hull); a hull still dented or with a repeated vertex."""
 
 
 @njit(cache=True, error_model="numpy")

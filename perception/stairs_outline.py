@@ -27,50 +27,16 @@ from perception.stairs_kernels import (
     support_gaps,
 )
 
-_KERNEL_HULL_MAX = 64
-"""Dented outlines with at most this many vertices are hulled in the compiled batch (by
-the monotone chain, as :func:`convex_hull_xy` does them); larger ones by Qhull."""
-
 # ---------------------------------------------------------------- 2D polygon helpers
 
 
 def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull of (N, 2) points: Andrew's monotone chain, or for
-    more than ``_KERNEL_HULL_MAX`` points Qhull's (:func:`_qhull_vertices`; the monotone
-    chain when Qhull fails)."""
+    """Counter-clockwise convex hull of (N, 2) points [m] (Andrew's monotone chain,
+    :func:`perception.stairs_kernels.monotone_chain`; fewer than 3 points as given)."""
     pts = np.asarray(pts, float)
     if len(pts) < 3:
         return pts
-    if len(pts) > _KERNEL_HULL_MAX:
-        from scipy.spatial import QhullError
-
-        try:
-            return pts[_qhull_vertices(pts)]  # counter-clockwise in 2-D
-        except (QhullError, ValueError):
-            pass
     return pts[monotone_chain(pts)]
-
-
-def _qhull_vertices(pts: np.ndarray) -> np.ndarray:
-    """``scipy.spatial.ConvexHull(pts).vertices`` of (N, 2) points: the same Qhull run
-    (``_Qhull(b"i", pts, b"", required_options=b"Qt")``, triangulated) and the same walk of
-    its facet list (``get_extremes_2d``), without the simplices, neighbours, equations,
-    area and volume ConvexHull also builds (which read the facets and change none): 111
-    instead of 157 us CPU for 154 points (seed-0 stereo scan-line bench frame). Through
-    ConvexHull itself when scipy's private ``_Qhull`` is not there.
-    """
-    try:
-        from scipy.spatial._qhull import _Qhull
-    except ImportError:  # pragma: no cover - another scipy layout
-        from scipy.spatial import ConvexHull
-
-        return ConvexHull(pts).vertices
-    qhull = _Qhull(b"i", np.ascontiguousarray(pts, dtype=np.double), b"", required_options=b"Qt")
-    try:
-        qhull.triangulate()
-        return qhull.get_extremes_2d()
-    finally:
-        qhull.close()
 
 
 # ---------------------------------------------------------------- intermediate records
@@ -163,11 +129,10 @@ def _weighted_mean(planes: list[Plane]) -> tuple:
     return normal, (cx / weight, cy / weight, cz / weight), weight
 
 
-def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | None:
+def prepare_outlines(levels: list[Level]) -> tuple | None:
     """Orient every outline counter-clockwise, drop repeated vertices, replace dented
     outlines by their convex hulls, and store each level's edge lengths and unit
-    outward normals (batched over all levels; levels already prepared are skipped;
-    ``convex``: the hulls were just taken, do not take them again).
+    outward normals (batched over all levels; levels already prepared are skipped).
 
     Returns:
         When every level was prepared by one compiled batch, ``(V, N, start, count)``: the
@@ -186,12 +151,8 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
     # clockwise outlines are taken in reverse order (same vertices, so no new repeats);
     # outlines with reflex vertices (an outline projected onto a tilted plane may dent by a
     # fraction of a millimetre) become their convex hulls, as the gaps need.
-    status, ints, geom = prepare_batch(
-        np.concatenate(polys),
-        start,
-        np.array(counts, dtype=np.intp),
-        -1 if convex else _KERNEL_HULL_MAX,
-    )
+    V = np.concatenate(polys)
+    status, ints, geom = prepare_batch(V, start, np.array(counts, dtype=np.intp), len(V))
     rows = ints.tolist()  # per outline: flip, dented, fixed, start2, count2
     O, N, length = geom[:, 0:2], geom[:, 2:4], geom[:, 4]
     if status == PREPARED:  # the common case, in one pass (a fixed outline's are O's)
@@ -205,18 +166,9 @@ def prepare_outlines(levels: list[Level], *, convex: bool = False) -> tuple | No
     for k, row in enumerate(rows):
         if row[0]:
             levels[k]._poly = polys[k][::-1]
-    if status == REPEATED:  # repeated vertices (rare)
+    if status in (REPEATED, NOT_HULLED):  # repeated vertices (rare); NOT_HULLED: none here,
+        # as every outline is within the kernel's hull_max
         return _prepare_each(levels)
-    if status == NOT_HULLED:  # hulls by scipy's Qhull (convex_hull_xy), then a second pass
-        if convex:
-            return _prepare_each(levels)
-        for k, row in enumerate(rows):
-            if row[1]:
-                hull = convex_hull_xy(levels[k].poly)
-                if len(hull) >= 3:
-                    levels[k]._poly = hull
-        batch = prepare_outlines(levels, convex=True)
-        return batch if L == everyone else None
     for k, (_, _, fixed, lo, c) in enumerate(rows):  # STILL_DENTED: the rest, one by one
         if fixed:
             levels[k]._poly = O[lo : lo + c]

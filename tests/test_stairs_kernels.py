@@ -140,7 +140,7 @@ def test_prepare_batch_hulls_dented_outlines_as_the_python_pass():
     _, length_ref, N_ref, _ = _numpy_edges(V_ref, start2, count2)
     for got, want in ((O, V_ref), (length, length_ref), (N, N_ref)):
         assert got.tobytes() == want.tobytes()
-    # Without hulling in the kernel (hull_max -1) the dents are reported for Qhull.
+    # Without hulling in the kernel (hull_max -1) the dents are reported to the caller.
     assert prepare_batch(V, start, count, -1)[0] == NOT_HULLED
 
 
