@@ -3,8 +3,8 @@
 Two-point sampling, normalized cuts and the RANSAC baseline draw random samples from
 their config's ``seed`` (:class:`numpy.random.Generator`); their Table I rows
 (Oßwald et al. 2011, Sec. VII) on one seed are one draw. On the default staircase the
-two-point depth row spans 0.90-1.37 cm over seeds 0-4 (lidar), so one seed can meet or
-miss a target by luck. :func:`evaluate_over_seeds` reruns the scoring of
+two-point lidar depth row spanned 0.90-1.37 cm over seeds 0-4 (at 54ce02f), so one seed can
+meet or miss a target by luck. :func:`evaluate_over_seeds` reruns the scoring of
 :func:`perception.benchmark.evaluate_frames` with each seed (accuracy only: one call per
 frame, no timing) and reports, per error row, the mean over seeds of the per-seed means
 with their range.
@@ -34,14 +34,23 @@ def seeded(method: str) -> bool:
     return method in SEEDED
 
 
-def with_seed(method: str, config, seed: int):
-    """``config`` (the method's defaults when None) with its ``seed`` replaced."""
+def _config(method: str, config):
     if method not in SEEDED:
         raise ConfigError("method", method, f"one of {sorted(SEEDED)} (seeded methods)")
     if config is None:
         module, name = SEEDED[method]
         config = getattr(importlib.import_module(module), name)()
-    return dataclasses.replace(config, seed=seed)
+    return config
+
+
+def with_seed(method: str, config, seed: int):
+    """``config`` (the method's defaults when None) with its ``seed`` replaced."""
+    return dataclasses.replace(_config(method, config), seed=seed)
+
+
+def seed_of(method: str, config) -> int:
+    """The seed ``config`` (the method's defaults when None) runs with."""
+    return _config(method, config).seed
 
 
 def summarize(per_seed: list[dict], seeds: list[int]) -> dict:
@@ -83,7 +92,9 @@ def summarize(per_seed: list[dict], seeds: list[int]) -> dict:
     return out
 
 
-def evaluate_over_seeds(frames, method: str, sensor: str, seeds: list[int], **kwargs) -> dict:
+def evaluate_over_seeds(
+    frames, method: str, sensor: str, seeds: list[int], known: dict | None = None, **kwargs
+) -> dict:
     """:func:`perception.benchmark.evaluate_frames` once per seed; :func:`summarize` of them.
 
     Args:
@@ -91,6 +102,8 @@ def evaluate_over_seeds(frames, method: str, sensor: str, seeds: list[int], **kw
         method: A seeded project method (:data:`SEEDED`).
         sensor: Key of the frames' clouds.
         seeds: Seeds to run (e.g. ``[0, 1, 2, 3, 4]``).
+        known: Results already measured, by seed (e.g. the bench's main row with the
+            config's own seed, :func:`seed_of`); those seeds are not run again.
         **kwargs: ``perception``, ``stairs``, ``stereo_raw`` as for ``evaluate_frames``.
     """
     from perception.benchmark import choice_for, evaluate_frames
@@ -99,8 +112,12 @@ def evaluate_over_seeds(frames, method: str, sensor: str, seeds: list[int], **kw
         raise ConfigError("seeds", seeds, "at least one seed")
     raw = bool(kwargs.get("stereo_raw", False))
     base = choice_for(method, sensor, perception=kwargs.get("perception"), stereo_raw=raw)
+    known = known or {}
     per_seed = []
     for seed in seeds:
+        if seed in known:
+            per_seed.append(known[seed])
+            continue
         choice = dataclasses.replace(base, config=with_seed(base.method, base.config, seed))
         per_seed.append(
             evaluate_frames(frames, method, sensor, choice=choice, warm_up=False, **kwargs)
@@ -108,4 +125,4 @@ def evaluate_over_seeds(frames, method: str, sensor: str, seeds: list[int], **kw
     return summarize(per_seed, seeds)
 
 
-__all__ = ["SEEDED", "evaluate_over_seeds", "seeded", "summarize", "with_seed"]
+__all__ = ["SEEDED", "evaluate_over_seeds", "seed_of", "seeded", "summarize", "with_seed"]

@@ -174,8 +174,8 @@ def bounded_edge(P, nx, ny, c, band, has_riser, rnx, rny, rc, r0, r1):
     riser's ends (``has_riser``), and its end points.
 
     The Python of :func:`perception.stairs_edges.edge_segment` before this kernel, in the
-    same operations and order: the riser's ends along ``d = (-ny, nx)`` as
-    ``Riser.ends_along`` (``b = r_n c_r``, ``e = (b_x - r_ny t) d_x + (b_y + r_nx t) d_y``
+    same operations and order: the riser's ends along ``d = (-ny, nx)`` (``b = r_n c_r``,
+    ``e = (b_x - r_ny t) d_x + (b_y + r_nx t) d_y``
     for ``t`` = ``r0``, ``r1``), ``t0, t1 = min(t0, e0, e1), max(t1, e0, e1)`` with Python's
     ``min`` / ``max`` (``min(e0, e1)`` ... without band vertices; all vertices' extent
     without a riser either), and the end points ``(nx c - ny t, ny c + nx t)``.
@@ -288,7 +288,10 @@ def support_offset(P, nx, ny):
     ``c`` of the supporting line ``n . q = c``, as the plain-Python
     ``max([nx * x + ny * y for x, y in poly])`` of :func:`perception.stairs_edges.hull_line`
     and :func:`perception.stairs_treads.edge_lines` before this kernel (the first of equal
-    values; a later value replaces it only when greater, so a leading NaN stays)."""
+    values; a later value replaces it only when greater, so a leading NaN stays). NaN for
+    an empty outline (numba does not check bounds)."""
+    if P.shape[0] == 0:
+        return np.nan
     best = nx * P[0, 0] + ny * P[0, 1]
     for i in range(1, P.shape[0]):
         v = nx * P[i, 0] + ny * P[i, 1]

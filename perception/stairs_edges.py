@@ -63,17 +63,6 @@ class Riser:
         self.width = t[1] - t[0]
         self.top, self.bottom = top, bottom
 
-    def ends_along(self, d: tuple[float, float], *, top: bool) -> tuple[float, float]:
-        """Coordinates along the unit xy direction ``d`` of the ends of the riser's top
-        (where it meets its tread) or bottom (where it meets the tread below) edge."""
-        nx, ny = self.n_xy
-        t0, t1 = self.top if top else self.bottom
-        bx, by = nx * self.c_xy, ny * self.c_xy
-        return (
-            (bx - ny * t0) * d[0] + (by + nx * t0) * d[1],
-            (bx - ny * t1) * d[0] + (by + nx * t1) * d[1],
-        )
-
 
 def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -> list[Riser]:
     """Vertical planes short and wide enough to be risers, whose top is at one of the
@@ -242,7 +231,8 @@ def edge_segment(lv: Level, line, riser: Riser | None, band: float, *, front: bo
     Returns ((x0, y0), (x1, y1), far): endpoints ordered along ``d = perp(n)`` and the
     outline's largest distance beyond the line along ``n`` [m]. Compiled in one pass
     (:func:`perception.stairs_edge_kernels.bounded_edge`: the vertices within ``band``,
-    the riser's ends as :meth:`Riser.ends_along`, the first of equal values kept).
+    the ends of the riser's top or bottom edge projected on ``d``, the first of equal
+    values kept).
     """
     nx, ny, c = line
     if riser is None:

@@ -72,8 +72,9 @@ def monotone_chain(P):
 
 PREPARED, REPEATED, NOT_HULLED, STILL_DENTED = 0, 1, 2, 3
 """Outcomes of :func:`prepare_batch`: edges stored; a repeated vertex (length < 1e-9 m);
-a dented outline the kernel does not hull (more than ``hull_max`` vertices: the caller's
-to hull); a hull still dented or with a repeated vertex."""
+a dented outline the kernel does not hull (more than ``hull_max`` vertices; never from
+:func:`perception.stairs_outline.prepare_outlines`, which passes every outline's size);
+a hull still dented or with a repeated vertex."""
 
 
 @njit(cache=True, error_model="numpy")

@@ -31,8 +31,10 @@ from perception.stairs_kernels import (
 
 
 def convex_hull_xy(pts: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull of (N, 2) points [m] (Andrew's monotone chain,
-    :func:`perception.stairs_kernels.monotone_chain`; fewer than 3 points as given)."""
+    """Counter-clockwise convex hull of (N, 2) finite points [m] (Andrew's monotone chain,
+    :func:`perception.stairs_kernels.monotone_chain`, O(N^2) insertion sort: fine for
+    outlines of a few hundred vertices, not for raw inliers). Fewer than 3 points come
+    back as given; collinear points give the two end points."""
     pts = np.asarray(pts, float)
     if len(pts) < 3:
         return pts

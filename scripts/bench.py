@@ -115,7 +115,7 @@ def run_perception(args) -> dict:
 
     from models.errors import ConfigError
     from perception import benchmark as pb
-    from perception.benchmark_seeds import evaluate_over_seeds, seeded
+    from perception.benchmark_seeds import evaluate_over_seeds, seed_of, seeded
     from sim.bench_frames import make_frames
 
     if args.frames < 1:
@@ -151,11 +151,15 @@ def run_perception(args) -> dict:
                 _say(_line("  registered on the soles", {**r, **r["registered"]}))
             if method not in pb.PEERS and args.segmenter_seeds and seeded(method):
                 seeds = list(range(args.segmenter_seeds))
+                own = pb.choice_for(
+                    method, sensor, perception=config.perception, stereo_raw=args.stereo_raw
+                )
                 r["over_seeds"] = evaluate_over_seeds(
                     frames,
                     method,
                     sensor,
                     seeds,
+                    known={seed_of(own.method, own.config): dict(r)},  # the row above
                     perception=config.perception,
                     stereo_raw=args.stereo_raw,
                 )

@@ -126,12 +126,14 @@ def test_bench_perception_cli_one_small_frame(tmp_path):
     reg = r["results"]["lidar/scanline"]["registered"]
     assert reg["frames"] == 1 and reg["steps_found"] >= 1, reg
     assert reg["height_cm"] is not None and reg["height_cm"][0] < 3.0, reg
-    # ransac is seeded: rerun with seeds 0 and 1; seed 0 is the config's, so it repeats the row
+    # ransac is seeded: seeds 0 and 1; seed 0 is the config's, so its entry is the row above
+    # and only seed 1 runs again
     for sensor in ("lidar", "stereo"):
         row = r["results"][f"{sensor}/ransac"]
         over = row["over_seeds"]
         assert over["seeds"] == [0, 1]
         assert over["steps_found"][0] == row["steps_found"], sensor
+        assert isinstance(over["steps_found"][1], int), sensor
         for key in ("height_cm", "depth_cm"):
             if row[key] is None:
                 assert over[key] is None or over[key]["per_seed"][0] is None, (sensor, key)

@@ -3,7 +3,13 @@
 import pytest
 
 from models.errors import ConfigError
-from perception.benchmark_seeds import seeded, summarize, with_seed
+from perception.benchmark_seeds import (
+    evaluate_over_seeds,
+    seed_of,
+    seeded,
+    summarize,
+    with_seed,
+)
 from perception.planes.two_point_config import TwoPointConfig
 
 
@@ -41,3 +47,13 @@ def test_bench_rejects_negative_seed_count(capsys):
     assert main(["bench", "perception", "--segmenter-seeds", "-1", "--ppe", "none"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "error: --segmenter-seeds=-1 is invalid" in err[-1], err  # after argparse's usage
+
+
+def test_known_seeds_are_not_run_again():
+    """Seeds given as ``known`` (the bench's main row) are taken as they are: with every
+    seed known, no frame is needed."""
+    row = {"depth_cm": [0.8, 0.1], "steps_found": 3, "false_steps": 0, "planes_correct": 5}
+    other = {**row, "depth_cm": [1.2, 0.3]}
+    s = evaluate_over_seeds([], "two_point", "lidar", [0, 1], known={0: row, 1: other})
+    assert s["depth_cm"]["per_seed"] == [0.8, 1.2] and s["depth_cm"]["mean"] == 1.0
+    assert seed_of("two_point", None) == 0 and seed_of("ransac", with_seed("ransac", None, 7)) == 7

@@ -520,13 +520,13 @@ def test_valid_points_are_the_finite_ones_in_row_major_order():
 def test_valid_centred_is_valid_points_then_numpy_centring_bitwise():
     """valid_centred = valid_points, then ``v -= v.mean()`` (numpy's pairwise mean), to the
     bit (atol 0), and the image-to-point map; on a cloud with 40 % holes and on numpy's
-    pairwise block sizes (7, 8, 128, 129 and 1000 valid points)."""
+    pairwise block sizes (7, 8, 128, 129, 1000 and 100 003 valid points: deep recursion)."""
     from perception.planes.scanline_lines import valid_centred, valid_points
 
     rng = np.random.default_rng(11)
     cols = 13
-    for n_valid in (7, 8, 128, 129, 1000, None):
-        pts = rng.normal(size=(cols * 160, 3)) * 3.0 + 1.5
+    for n_valid in (7, 8, 128, 129, 1000, 100_003, None):
+        pts = rng.normal(size=(cols * max(160, (n_valid or 0) // cols + 1), 3)) * 3.0 + 1.5
         if n_valid is None:
             pts[rng.random(len(pts)) < 0.4] = np.nan
         else:

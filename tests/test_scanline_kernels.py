@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from perception.planes.scanline_regions import _first_at_or_after
 
@@ -110,6 +111,29 @@ def test_covariance_eigen_is_eigh_to_rounding():
     assert apart.sum() > 200
     sin = np.linalg.norm(np.cross(vecs[apart, :, 0], v[apart, :, 0]), axis=1)
     np.testing.assert_allclose(sin, 0.0, atol=1e-9)
+
+
+def test_covariance_eigen_non_finite_is_nan_as_eigh():
+    """A NaN or inf entry gives NaN eigenvalues, eigenvector and rms (numpy's eigh gives
+    NaN too), not the diagonal of a matrix the sweeps never touched; finite rows as before."""
+    from perception.planes.scanline_fit import covariance_eigen
+
+    good = np.diag([1e-4, 0.25, 1.0])
+    covs = np.array([good, good.copy(), good.copy()])
+    covs[1, 0, 1] = covs[1, 1, 0] = np.nan
+    covs[2, 2, 2] = np.inf
+    vals, vecs, root = covariance_eigen(covs)
+    assert np.isnan(vals[1:]).all() and np.isnan(vecs[1:]).all() and np.isnan(root[1:]).all()
+    np.testing.assert_allclose(vals[0], [1e-4, 0.25, 1.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(root[0], 0.01, rtol=1e-15)
+
+
+def test_build_planes_rejects_unknown_eigen():
+    from models.errors import ConfigError
+    from perception.planes.scanline_planes import build_planes
+
+    with pytest.raises(ConfigError, match="eigen"):
+        build_planes(np.zeros((3, 3)), np.arange(3), np.zeros(3, np.int64), 1, None, 3, eigen="x")
 
 
 def test_distinct_is_numpy_unique():

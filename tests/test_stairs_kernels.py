@@ -366,6 +366,7 @@ def test_support_offset_equals_python_max():
     pts = np.array([[np.nan, 0.0], [1.0, 2.0], [3.0, -1.0]])
     assert np.isnan(support_offset(pts, 0.6, 0.8))
     assert support_offset(pts[::-1], 0.6, 0.8) == max(0.6 * 3.0 - 0.8, 0.6 + 1.6)
+    assert np.isnan(support_offset(np.empty((0, 2)), 1.0, 0.0))  # max([]) raised; no reads
 
 
 def test_projection_extents_equal_numpy():

@@ -62,7 +62,8 @@ def test_strip_goes_back_to_its_plane_and_faces_stay():
     assert len(out) == 2, [len(g) for g in out]
     wall, face = out
     np.testing.assert_array_equal(face, groups[2])  # the face at an angle is untouched
-    # The strip points within 3 robust rms (~2.6 mm) of the wall join it, the rest none:
+    # The strip points within 3 rms (trim_sigmas x the fit's sqrt(lambda_min), ~2.6 mm) of
+    # the wall join it, the rest none:
     # x uniform in +-3 mm, so about 87 % of the 200 (the wall keeps all its own).
     np.testing.assert_array_equal(wall[:1000], groups[0])
     joined = len(wall) - 1000
@@ -90,3 +91,5 @@ def test_strip_fraction_validated(value):
 def test_strip_host_ratio_validated():
     with pytest.raises(ConfigError, match="strip_host_ratio"):
         TwoPointConfig(strip_host_ratio=0.5)
+    with pytest.raises(ConfigError, match="strip_host_ratio"):
+        TwoPointConfig(strip_host_ratio=1.0)  # two equal planes could host each other

@@ -317,6 +317,12 @@ def covariance_eigen(covs):
             for j in range(3):
                 A[i, j] = covs[k, i, j]
                 V[i, j] = 1.0 if i == j else 0.0
+        trace = A[0, 0] + A[1, 1] + A[2, 2]
+        if not math.isfinite(trace + A[0, 1] + A[0, 2] + A[1, 2]):  # NaN out, as eigh's
+            for i in range(3):
+                vals[k, i] = vecs[k, i, 0] = np.nan
+            root[k] = np.nan
+            continue
         for _ in range(30):
             off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
             diag = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]

@@ -22,6 +22,7 @@ import dataclasses
 
 import numpy as np
 
+from models.errors import ConfigError
 from perception.planes.base import Plane
 from perception.planes.scanline_fit import covariance_eigen, njit
 from perception.planes.scanline_hull import hull, hull_xyz, hulls_xyz
@@ -260,6 +261,8 @@ def build_planes(points, idx, lab, num, origins, min_points, fitted=None, *, eig
     )
     if len(centroids) == 0:
         return [], labels
+    if eigen not in ("lapack", "jacobi"):
+        raise ConfigError("eigen", eigen, "'lapack' or 'jacobi'")
     if eigen == "jacobi":
         eigvals, eigvecs, rms = covariance_eigen(covs)
     else:

@@ -126,12 +126,14 @@ class TwoPointConfig:
     """A plane keeps the fit over all its inliers when its core (inliers off the border)
     holds less than this fraction of them (ours)."""
     strip_fraction: float | None = 0.55
-    """A plane with at least this fraction of its points within ``border_band`` of one
-    larger nearby plane at more than ``merge_angle_deg`` to it is a strip of that plane
-    and its points in the band go back to it (ours,
-    :mod:`~perception.planes.two_point_strips`); None keeps every plane."""
+    """A plane with at least this fraction of its points within ``border_band`` (capped
+    at ``trim_sigmas`` times the strip's own rms) of one larger nearby plane at more than
+    ``merge_angle_deg`` to it is a strip of that plane: its points in the band and inside
+    the box of the host's points along the host's in-plane axes go back to it, the rest to
+    no plane (ours, :mod:`~perception.planes.two_point_strips`); None keeps every plane."""
     strip_host_ratio: float = 4.0
-    """The larger plane of a strip holds at least this many times its points (ours)."""
+    """The larger plane of a strip holds at least this many times its points (ours; > 1,
+    so that two planes cannot be each other's larger plane and both be dropped)."""
     seed: int = 0
     """Seed of the generator used when ``segment`` gets no ``rng``."""
 
@@ -177,7 +179,7 @@ class TwoPointConfig:
                 ),
                 "None or in (0, 1]",
             ),
-            ("strip_host_ratio", self.strip_host_ratio >= 1, ">= 1"),
+            ("strip_host_ratio", self.strip_host_ratio > 1, "> 1"),
             ("max_rms_fraction", self.max_rms_fraction > 0, "> 0"),
             ("local_planarity", 0 < self.local_planarity <= 1, "in (0, 1]"),
             ("reassign", isinstance(self.reassign, bool), "True or False"),

@@ -15,20 +15,22 @@ the bench's lidar frames (``stairclimb bench perception --frames 4 --seed 0``,
 ``seed0_tread1``) a 76-point strip of a riser's foot took the tread's outline 3-4 cm
 past the riser, over the next tread, which broke the chain of treads there.
 
-The rule: a plane most of whose points (at least ``strip_fraction`` of them) lie within
-``border_band`` of one larger plane nearby at more than ``merge_angle_deg`` (the paper's
-11 deg) to it is a strip of that plane; its points within the band and inside the box of
-that plane's own points along its in-plane principal axes go to that plane, the others to
-no plane. "Nearby" and "at an angle" are those of the border refit
-(:mod:`~perception.planes.two_point_border`): the other plane has points in the same
-block of ``reassign_cell`` voxels (the voxel and its 26 neighbours). Planes are the
+The rule: a plane most of whose points (at least ``strip_fraction``, 0.55, of them) lie
+within ``border_band`` (2 cm) of one larger plane nearby at more than ``merge_angle_deg``
+(the paper's 11 deg) to it is a strip of that plane; its points within the band and inside
+the box of that plane's own points along its in-plane principal axes go to that plane, the
+others to no plane. "Nearby" and "at an angle" are those of the border refit
+(:mod:`~perception.planes.two_point_border`): the other plane has points in the same block
+of ``reassign_cell`` voxels (the voxel and its 26 neighbours). Planes are the
 total-least-squares fits of the groups. A plane's own border strip is at most the band's
 width across its extent, so a plane of a real face (at least ``2 * border_band`` wide
 across every neighbour at an angle) keeps most of its points. The host must hold at least
-``strip_host_ratio`` (4) times the strip's points and the band shrinks to 3 rms of the
-strip's own fit: on the PPE test_500 cloud a 435-point fragment of a face lay half within
-2 cm of its 6x larger neighbour, and with a host ratio of 1 (or a fraction of 0.5) the
-neighbour took it and fell below Hoover's 80 % (20/38 -> 19/38 correct).
+``strip_host_ratio`` (4; > 1, so that two planes cannot be each other's host) times the
+strip's points, and the band shrinks to ``trim_sigmas`` (3) times the rms of the strip's
+own fit (the square root of its smallest covariance eigenvalue): on the PPE test_500 cloud
+a 435-point fragment of a face lay half within 2 cm of its 6x larger neighbour, and with a
+host ratio of 1 (or a fraction of 0.5) the neighbour took it and fell below Hoover's 80 %
+(20/38 -> 19/38 correct).
 
 Effect (depth row, mean over ``TwoPointConfig.seed`` 0-4 on the bench frames, ``--repeats
 1``): lidar 1.10 -> 1.05 cm, stereo 0.78 -> 0.68 cm; over seeds 5-9, lidar 1.25 -> 1.39
