@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow check lint format setup clean
+.PHONY: demo test test-slow check lint format setup clean clean-cache
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; assert sys.version_info >= (3, 10), "Python >= 3.10 needed"'
@@ -38,5 +38,10 @@ test: $(STAMP) lint
 test-slow: $(STAMP)
 	$(BIN)/pytest -q -m slow
 
-clean:
+clean: clean-cache
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+
+# numba's on-disk kernel caches (*.nbi / *.nbc): numba checks each against its own source
+# file only, so a change to a kernel another file's kernel calls can leave a stale one.
+clean-cache:
+	find models perception planning sim scripts -name '*.nb[ic]' -delete
