@@ -44,7 +44,7 @@ from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_fit_kernels import trimmed_planes
 from perception.planes.two_point_refine import point_voxels
 from perception.planes.two_point_slicing import _MAD_TO_SIGMA, _MEDIAN_BINS
-from perception.planes.two_point_voxel_kernels import voxel_planes
+from perception.planes.two_point_voxel_kernels import planes_around, voxel_planes
 
 
 @njit(cache=True)
@@ -67,17 +67,7 @@ def border_points(points, order, starts, around, label, num, normals, offsets, c
     cand = np.empty(num, np.int64)
     out = np.zeros(len(points), np.bool_)
     for v in range(m):
-        nc = 0
-        for j in range(around.shape[1]):
-            u = around[v, j]
-            if u < 0:
-                continue
-            for t in range(start[u], start[u + 1]):
-                q = plane[t]
-                if stamp[q] != v:
-                    stamp[q] = v
-                    cand[nc] = q
-                    nc += 1
+        nc = planes_around(v, around, start, plane, stamp, cand)
         if nc < 2:
             continue
         for t in range(starts[v], starts[v + 1]):

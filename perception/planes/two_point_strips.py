@@ -51,7 +51,7 @@ from numba import njit
 from perception.planes.two_point_config import TwoPointConfig
 from perception.planes.two_point_fit_kernels import group_planes
 from perception.planes.two_point_refine import point_voxels
-from perception.planes.two_point_voxel_kernels import voxel_planes
+from perception.planes.two_point_voxel_kernels import planes_around, voxel_planes
 
 
 @njit(cache=True)
@@ -81,17 +81,7 @@ def strip_hosts(
     out = np.full(len(points), -1, np.int64)
     counts = np.zeros((num, num), np.int64)
     for v in range(m):
-        nc = 0
-        for j in range(around.shape[1]):
-            u = around[v, j]
-            if u < 0:
-                continue
-            for t in range(start[u], start[u + 1]):
-                q = plane[t]
-                if stamp[q] != v:
-                    stamp[q] = v
-                    cand[nc] = q
-                    nc += 1
+        nc = planes_around(v, around, start, plane, stamp, cand)
         if nc < 2:
             continue
         for t in range(starts[v], starts[v + 1]):

@@ -135,6 +135,26 @@ def voxel_planes(order, starts, label, num):
 
 
 @njit(cache=True)
+def planes_around(v, around, start, plane, stamp, cand):
+    """The distinct planes with points in voxel ``v``'s block into ``cand[:nc]``; returns
+    ``nc``. ``around[v]``: the voxel and its neighbours (-1 for none); ``start`` / ``plane``:
+    :func:`voxel_planes`' planes per voxel; ``stamp`` (num,): ``stamp[q] == v`` once plane
+    ``q`` is taken for ``v`` (call with increasing ``v``, ``stamp`` at -1 first)."""
+    nc = 0
+    for j in range(around.shape[1]):
+        u = around[v, j]
+        if u < 0:
+            continue
+        for t in range(start[u], start[u + 1]):
+            q = plane[t]
+            if stamp[q] != v:
+                stamp[q] = v
+                cand[nc] = q
+                nc += 1
+    return nc
+
+
+@njit(cache=True)
 def nearest_planes(
     points,
     voxel,
@@ -174,17 +194,7 @@ def nearest_planes(
     cand = np.empty(num, np.int64)
     out = np.full(len(points), -1, np.int64)
     for v in range(m):
-        nc = 0
-        for j in range(around.shape[1]):
-            u = around[v, j]
-            if u < 0:
-                continue
-            for t in range(code_start[u], code_start[u + 1]):
-                p = code_plane[t]
-                if stamp[p] != v:
-                    stamp[p] = v
-                    cand[nc] = p
-                    nc += 1
+        nc = planes_around(v, around, code_start, code_plane, stamp, cand)
         if nc == 0:
             continue
         for t in range(starts[v], starts[v + 1]):
