@@ -33,10 +33,7 @@ labelled recording).
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
-import os
-import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,6 +42,7 @@ import numpy as np
 
 from models.errors import ConfigError, PerceptionError
 from models.geometry import StairModel
+from perception.benchmark_machine import machine_info  # noqa: F401 - re-exported for callers
 from perception.benchmark_peers import (  # noqa: F401 - re-exported for callers
     PEERS,
     _viewpoint,
@@ -52,6 +50,7 @@ from perception.benchmark_peers import (  # noqa: F401 - re-exported for callers
     segment_open3d_patches,
     segment_open3d_plane,
 )
+from perception.benchmark_seeds import seed_of, seeded
 from perception.cloud import PointCloud
 from perception.metrics import ERROR_KEYS, stair_errors
 from perception.pipeline import (
@@ -204,7 +203,9 @@ def evaluate_frames(
             accuracy-only reruns such as :mod:`perception.benchmark_seeds`).
 
     Returns:
-        ``median_ms``, ``p99_ms``, ``cpu_median_ms``, ``first_call_ms`` (the untimed warm-up),
+        ``median_ms``, ``p99_ms``, ``cpu_median_ms``, ``segmenter_seed`` (the config's
+        ``seed`` for a seeded method, :mod:`perception.benchmark_seeds`; else None),
+        ``first_call_ms`` (the untimed warm-up),
         ``stairs_median_ms`` (wall),
         ``stairs_cpu_median_ms`` (process CPU time), ``calls``,
         ``planes_true``, ``planes_correct`` (Hoover at T = 0.8), ``over_segmented``,
@@ -326,6 +327,7 @@ def evaluate_frames(
         for k in (*ERROR_KEYS, "width_cm_observable"):
             errors[k].append(err[k])
     out = _timing(wall, cpu)
+    out["segmenter_seed"] = seed_of(method, segmenter_config) if seeded(method) else None
     out["first_call_ms"] = None if first_call_ms is None else round(first_call_ms, 3)
     out["stairs_median_ms"] = round(float(np.median(stairs_ms)), 3)
     out["stairs_cpu_median_ms"] = round(float(np.median(stairs_cpu)), 3)
@@ -355,39 +357,6 @@ def evaluate_labelled_cloud(
         planes_found=len(seg.planes),
     )
     return out
-
-
-def machine_info() -> dict:
-    """CPU model, core count, load and the versions the numbers depend on."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-
-    def version(dist: str) -> str | None:
-        try:
-            return importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            return None
-
-    load = os.getloadavg() if hasattr(os, "getloadavg") else None
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "load_avg_1_5_15": [round(x, 2) for x in load] if load else None,
-        "python": platform.python_version(),
-        "numpy": version("numpy"),
-        "scipy": version("scipy"),
-        "opencv": version("opencv-python-headless"),
-        "mujoco": version("mujoco"),
-        "open3d": version("open3d"),
-        "platform": platform.platform(),
-    }
 
 
 __all__ = [

@@ -61,21 +61,24 @@ def summarize(per_seed: list[dict], seeds: list[int]) -> dict:
         seeds: The seeds, in the same order.
 
     Returns:
-        ``seeds``; per error row ``{"mean": m, "min": a, "max": b, "per_seed": [...]}``
-        (None when no seed found a step); per count the list over seeds; and
+        ``seeds``; per error row ``{"mean": m, "min": a, "max": b, "seeds_with_value": n,
+        "per_seed": [...]}``: the mean, min and max are over the ``n`` seeds whose row has a
+        value (a seed that found no step has None in ``per_seed`` and is left out of them;
+        the row is None when no seed has a value); per count the list over seeds; and
         ``registered``: the same for the rows after the sole registration, when present.
     """
 
     def rows(results: list[dict]) -> dict:
         out = {}
         for key in ROWS:
-            means = [r[key][0] if r.get(key) else None for r in results]
+            means = [round(r[key][0], 3) if r.get(key) else None for r in results]
             got = [m for m in means if m is not None]
             out[key] = (
                 {
                     "mean": round(sum(got) / len(got), 3),
-                    "min": round(min(got), 3),
-                    "max": round(max(got), 3),
+                    "min": min(got),
+                    "max": max(got),
+                    "seeds_with_value": len(got),
                     "per_seed": means,
                 }
                 if got

@@ -115,7 +115,7 @@ def run_perception(args) -> dict:
 
     from models.errors import ConfigError
     from perception import benchmark as pb
-    from perception.benchmark_seeds import evaluate_over_seeds, seed_of, seeded
+    from perception.benchmark_seeds import evaluate_over_seeds, seeded
     from sim.bench_frames import make_frames
 
     if args.frames < 1:
@@ -151,15 +151,12 @@ def run_perception(args) -> dict:
                 _say(_line("  registered on the soles", {**r, **r["registered"]}))
             if method not in pb.PEERS and args.segmenter_seeds and seeded(method):
                 seeds = list(range(args.segmenter_seeds))
-                own = pb.choice_for(
-                    method, sensor, perception=config.perception, stereo_raw=args.stereo_raw
-                )
                 r["over_seeds"] = evaluate_over_seeds(
                     frames,
                     method,
                     sensor,
                     seeds,
-                    known={seed_of(own.method, own.config): dict(r)},  # the row above
+                    known={r["segmenter_seed"]: dict(r)},  # the row above
                     perception=config.perception,
                     stereo_raw=args.stereo_raw,
                 )
@@ -212,11 +209,15 @@ def _line(key: str, r: dict) -> str:
 
 
 def _seeds_line(s: dict) -> str:
+    seeds = s["seeds"]
+
     def fmt(k):
         v = s.get(k)
-        return f"{v['mean']:5.2f} ({v['min']:.2f}-{v['max']:.2f})" if v else "  -- "
+        if not v:
+            return "  -- "
+        part = "" if v["seeds_with_value"] == len(seeds) else f" [{v['seeds_with_value']} seeds]"
+        return f"{v['mean']:5.2f} ({v['min']:.2f}-{v['max']:.2f}){part}"
 
-    seeds = s["seeds"]
     return (
         f"  mean over seeds {seeds[0]}-{seeds[-1]}: h {fmt('height_cm')} w {fmt('width_cm')} "
         f"d {fmt('depth_cm')} cm par {fmt('parallel_deg')} perp {fmt('perpendicular_deg')} deg"

@@ -131,6 +131,7 @@ def test_bench_perception_cli_one_small_frame(tmp_path):
     for sensor in ("lidar", "stereo"):
         row = r["results"][f"{sensor}/ransac"]
         over = row["over_seeds"]
+        assert row["segmenter_seed"] == 0, sensor  # RansacConfig's default
         assert over["seeds"] == [0, 1]
         assert over["steps_found"][0] == row["steps_found"], sensor
         assert isinstance(over["steps_found"][1], int), sensor
@@ -141,6 +142,7 @@ def test_bench_perception_cli_one_small_frame(tmp_path):
             assert over[key]["per_seed"][0] == row[key][0], (sensor, key)
             assert over[key]["min"] <= over[key]["mean"] <= over[key]["max"], (sensor, key)
     assert "over_seeds" not in r["results"]["lidar/scanline"]  # deterministic
+    assert r["results"]["lidar/scanline"]["segmenter_seed"] is None
     assert set(r["peers"]) == set(PEERS)
     for name, p in r["peers"].items():
         if "skipped" not in p:

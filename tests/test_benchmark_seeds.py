@@ -33,9 +33,16 @@ def test_summarize_means_of_per_seed_means():
         r["planes_correct"] = 20
     s = summarize(rows, [0, 1, 2])
     assert s["seeds"] == [0, 1, 2]
-    assert s["depth_cm"] == {"mean": 1.0, "min": 0.5, "max": 1.5, "per_seed": [1.0, 0.5, 1.5]}
-    # a seed without a model does not count as zero error
+    assert s["depth_cm"] == {
+        "mean": 1.0,
+        "min": 0.5,
+        "max": 1.5,
+        "seeds_with_value": 3,
+        "per_seed": [1.0, 0.5, 1.5],
+    }
+    # a seed without a model does not count as zero error, and the row says it is left out
     assert s["height_cm"]["mean"] == pytest.approx(0.2) and s["height_cm"]["per_seed"][0] is None
+    assert s["height_cm"]["seeds_with_value"] == 2
     assert s["width_cm"] is None
     assert s["steps_found"] == [8, 7, 9] and s["false_steps"] == [0, 1, 0]
     assert "registered" not in s
