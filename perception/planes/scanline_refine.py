@@ -345,10 +345,14 @@ def refine_points(
         # Views of the segment indexed from 0: no negative-index wraparound code.
         s0, s1 = st[i], en[i]
         xs, ys, zs, ls, ds = x[s0:s1], y[s0:s1], z[s0:s1], lab[s0:s1], dist[s0:s1]
+        tk = thr[k]
+        # Branch-free (each point is in one segment: the else values are the initial
+        # ones), so that the loop compiles to SIMD code.
         for p in range(s1 - s0):
             d = abs(xs[p] * nx + ys[p] * ny + zs[p] * nz - off)
-            if d <= thr[k]:
-                ls[p], ds[p] = k, d
+            keep = d <= tk
+            ls[p] = k if keep else -1
+            ds[p] = d if keep else np.inf
         is_end[st[i]], is_end[en[i] - 1] = True, True
     gap2 = gap * gap
     nw = len(where)
