@@ -94,6 +94,7 @@ from perception.stairs_outline import (
     gaps_and_extents,
     prepare_outlines,
 )
+from perception.stairs_risers import top_back_riser
 from perception.stairs_treads import (
     complete_partial_fronts,
     edge_lines,
@@ -179,8 +180,9 @@ def reconstruct(
     risers = make_risers(vertical, [lv.z for lv in chain], cfg)
     vp_xy = None if viewpoint is None else (float(viewpoint[0]), float(viewpoint[1]))
     front = attach_risers(chain, risers, floor, vp_xy, cfg)
+    top_back = _top_back_riser(chain, vertical, floor, vp_xy, cfg)
 
-    lines = edge_lines(chain, front, viewpoint, cfg)
+    lines = edge_lines(chain, front, viewpoint, cfg, top_back=top_back)
     share_outline_edges(
         chain,
         lines,
@@ -189,7 +191,7 @@ def reconstruct(
         both=cfg.shared_edge_sides == "both",
     )
     results = [
-        tread_record(k, chain, front, e[0], e[2], cfg, front_seg=e[4])
+        tread_record(k, chain, front, e[0], e[2], cfg, front_seg=e[4], top_back=top_back)
         for k, e in enumerate(lines)
         if e is not None
     ]
@@ -203,7 +205,7 @@ def reconstruct(
     else:
         is_landing = results[-1]["far"] >= cfg.landing_min_depth
     steps = results[:-1] if is_landing else results
-    drop = complete_partial_fronts(steps, chain, front, cfg)
+    drop = complete_partial_fronts(steps, chain, front, cfg, top_back=top_back)
     if drop:
         results = [r for r in results if all(r is not d for d in drop)]
         steps = results[:-1] if is_landing else results
@@ -266,6 +268,21 @@ def reconstruct(
             "floor_seen": floor is not None,
         },
     )
+
+
+def _top_back_riser(chain, vertical, floor, vp_xy, cfg: StairConfig):
+    """The top tread's back riser (:func:`perception.stairs_risers.top_back_riser`): the
+    risers one median rise (of the chain, else above the floor) over the top tread."""
+    top = chain[-1]
+    if len(chain) > 1:
+        rise = statistics.median(b.z - a.z for a, b in zip(chain[:-1], chain[1:], strict=True))
+        ref = chain[-2].cxy
+    elif floor is not None:
+        rise, ref = top.z - floor.z, vp_xy
+    else:
+        return None
+    candidates = make_risers(vertical, [top.z + rise], cfg)
+    return top_back_riser(top, ref, candidates, cfg)
 
 
 def _consistent_turns(results: list[dict], max_turn: float) -> list[dict]:

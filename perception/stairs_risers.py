@@ -20,12 +20,27 @@ under it). It helped two-point's depth row averaged over segmenter seeds, but in
 closed-loop campaign seeds 1, 2 and 4 stopped and seed 3 fell (all reached the top
 without it).
 
+The top tread's back riser (ours, issue #5): the paper bounds a tread by the lines where
+its plane meets its own riser and the next step's riser. The top tread of a chain has no
+next tread in the chain (that step's tread out of view or not segmented), but its riser
+may well be seen; before, the back edge then came from the outline, whose far side is
+where the scan stopped, not an edge (lidar two-point, seeds 0-9: 15 such treads, mean
+depth error 3.29 cm, a quarter of the depth row). :func:`top_back_riser` takes as the top
+tread's back riser a vertical plane passing the riser tests one median rise above it:
+its bottom not below the tread (``riser_top_tolerance``), its line within
+``riser_max_distance`` of the outline, the tread and the tread below it (for a lone
+tread the viewpoint) in front of it, facing the ascent within ``edge_search_deg``; the
+widest wins.
+
 Conventions: world z up; lines ``n . q = c`` in xy with unit ``n`` [m].
 """
 
 from __future__ import annotations
 
 import math
+
+from perception.stairs_config import StairConfig
+from perception.stairs_edge_kernels import line_offsets
 
 
 def crease_angle(n_xy: tuple, sides: list) -> float | None:
@@ -51,4 +66,42 @@ def crease_angle(n_xy: tuple, sides: list) -> float | None:
     return sum(angles) / len(angles) if angles else None
 
 
-__all__ = ["crease_angle"]
+def top_back_riser(top, ref, candidates: list, cfg: StairConfig):
+    """The back riser of the chain's top tread (module docstring), or None.
+
+    Args:
+        top: The top tread (:class:`perception.stairs_outline.Level`).
+        ref: A point in front of the step, xy [m]: the centroid of the tread below, or for
+            a lone tread the viewpoint; None gives None.
+        candidates: :class:`perception.stairs_edges.Riser` s whose top lies one rise above
+            ``top`` (``make_risers`` with that height).
+        cfg: Thresholds.
+    """
+    if ref is None or not candidates:
+        return None
+    ax, ay = top.cxy[0] - ref[0], top.cxy[1] - ref[1]
+    norm = math.hypot(ax, ay)
+    if norm == 0.0:
+        return None
+    ax, ay = ax / norm, ay / norm
+    cos_search = math.cos(math.radians(cfg.edge_search_deg))
+    best, best_w = None, 0.0
+    for r in candidates:
+        if r.zmin < top.z - cfg.riser_top_tolerance:
+            continue
+        (nx, ny), c = r.n_xy, r.c_xy
+        if abs(nx * ax + ny * ay) < cos_search:
+            continue
+        near, side = line_offsets(top.poly, nx, ny, c)
+        if near > cfg.riser_max_distance or abs(side) < cfg.edge_band:
+            continue
+        if (nx * ref[0] + ny * ref[1] - c) * side < 0:
+            continue  # the tread and the step below it on different sides
+        if (nx * ax + ny * ay) * side > 0:
+            continue  # the riser is behind the tread seen along the ascent
+        if r.width > best_w:  # the widest, the first of equal widths
+            best, best_w = r, r.width
+    return best
+
+
+__all__ = ["crease_angle", "top_back_riser"]

@@ -35,7 +35,9 @@ from perception.stairs_edges import edge_segment, hull_line, riser_line
 from perception.stairs_outline import Level
 
 
-def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> list:
+def edge_lines(
+    chain: list[Level], front: list, viewpoint, cfg: StairConfig, *, top_back=None
+) -> list:
     """Stage 3: per tread its front and back edge lines (normals along the ascent) and
     where each comes from, ``[line_f, "riser" | "outline", line_b, "riser" | "outline",
     front_seg]`` (``front_seg``: the front edge's :func:`edge_segment` when it was needed
@@ -45,7 +47,8 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
     neighbours' positions or the viewpoint; without a riser, the outline's side facing
     against it is the front edge, the side facing the front edge's normal the back edge
     (when at least ``min_back_fraction`` of the front edge long, else the back edge
-    continues the last turn seen).
+    continues the last turn seen). ``top_back``: the top tread's back riser
+    (:func:`perception.stairs_risers.top_back_riser`), if any.
     """
     n_lv = len(chain)
     cents = [lv.cxy for lv in chain]
@@ -82,7 +85,7 @@ def edge_lines(chain: list[Level], front: list, viewpoint, cfg: StairConfig) -> 
                 out.append(None)
                 continue
             line_f, src_f = (-hull[0], -hull[1], -hull[2]), "outline"
-        back_riser = front[k + 1] if k + 1 < n_lv else None
+        back_riser = front[k + 1] if k + 1 < n_lv else top_back
         reliable, seg = True, None
         if back_riser is not None:
             line_b, src_b = riser_line(lv, back_riser, line_f, vertical=vert), "riser"
@@ -154,6 +157,7 @@ def tread_record(
     cfg: StairConfig,
     front_seg=None,
     back_seg=None,
+    top_back=None,
 ) -> dict:
     """The record of tread ``k``: its edges bounded by the outline, depth, ascent, width.
 
@@ -165,9 +169,10 @@ def tread_record(
         cfg: Thresholds.
         front_seg: :func:`perception.stairs_edges.edge_segment` of ``line_f``, if known.
         back_seg: The same of ``line_b`` (with the back riser), if known.
+        top_back: The top tread's back riser (:func:`edge_lines`), if any.
     """
     lv = chain[k]
-    back_riser = front[k + 1] if k + 1 < len(chain) else None
+    back_riser = front[k + 1] if k + 1 < len(chain) else top_back
     if front_seg is None:
         front_seg = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
     f0, f1, far = front_seg
@@ -205,7 +210,7 @@ def tread_record(
 
 
 def complete_partial_fronts(
-    results: list[dict], chain: list[Level], front: list, cfg: StairConfig
+    results: list[dict], chain: list[Level], front: list, cfg: StairConfig, *, top_back=None
 ) -> list[dict]:
     """Complete, in place, the records of treads seen in part (module docstring).
 
@@ -246,7 +251,9 @@ def complete_partial_fronts(
         # Same back line and riser: the back edge segment is the record's own.
         back_seg = r["b"]
         r.update(
-            tread_record(r["k"], chain, front, line_f, r["line_b"], cfg, back_seg=back_seg),
+            tread_record(
+                r["k"], chain, front, line_f, r["line_b"], cfg, back_seg=back_seg, top_back=top_back
+            ),
             partial=True,
         )
     return drop

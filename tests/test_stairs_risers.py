@@ -180,3 +180,41 @@ def test_near_crease_first_tread_own_side():
     assert [r for r, _ in kept] == [aligned]
     loose = _near_crease(passed, rect, None, StairConfig(riser_crease_deg=10.0))
     assert [r for r, _ in loose] == [aligned, turned]
+
+
+def _top_without_tread_above(truth, k: int, *, overshoot: float, riser_above: bool):
+    """Floor, treads 0..k with their front risers, tread ``k``'s outline running
+    ``overshoot`` [m] past its back edge (stray returns), and (with ``riser_above``) the
+    riser of tread ``k + 1`` but not that tread."""
+    groups = _groups(truth)
+    groups = groups[: 1 + 2 * (k + 1)]  # floor + (tread, riser) per surface up to k
+    t = truth.treads[k]
+    assert abs(t.yaw) < 1e-12  # straight flight along +x
+    x0, x1 = t.center[0] - t.depth / 2, t.center[0] + t.depth / 2 + overshoot
+    y0, y1 = t.center[1] - t.width / 2, t.center[1] + t.width / 2
+    poly = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    groups[1 + 2 * k] = sample_polygon(poly, t.height, 0.02)
+    if riser_above:
+        above = truth.treads[k + 1]
+        a, b = front_edge(above)
+        groups.append(sample_riser(a, b, t.height, above.height, 0.01))
+    return groups
+
+
+def test_top_tread_back_edge_from_the_riser_above():
+    """The chain's top tread (the tread above out of view) is bounded by the riser above it
+    (:func:`perception.stairs_risers.top_back_riser`): its depth is exact (1 mm) although
+    its outline runs 4 cm past its back edge; without that riser the back edge comes from
+    the outline and the depth is 4 cm too long."""
+    truth, k = _straight(), 2
+    with_riser = reconstruct(
+        _planes(_top_without_tread_above(truth, k, overshoot=0.04, riser_above=True))[0]
+    )
+    without = reconstruct(
+        _planes(_top_without_tread_above(truth, k, overshoot=0.04, riser_above=False))[0]
+    )
+    assert len(with_riser.treads) == k + 1 and len(without.treads) == k + 1
+    np.testing.assert_allclose(with_riser.treads[k].depth, truth.treads[k].depth, atol=TOL)
+    np.testing.assert_allclose(without.treads[k].depth, truth.treads[k].depth + 0.04, atol=TOL)
+    for est, t in zip(with_riser.treads, truth.treads, strict=False):
+        np.testing.assert_allclose(est.center, t.center, atol=TOL)
