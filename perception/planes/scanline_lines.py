@@ -45,23 +45,21 @@ __all__ = ["extract_lines", "extract_lines_and_means", "valid_centred", "valid_p
 
 @njit(cache=True, error_model="numpy")
 def _group_prefix(x, y, z, g, i, pm, pd):
-    """Prefix sums over the points ``g..i-1`` (local index t = p - g), in one pass.
+    """Prefix sums over the points ``g..i-1`` (local index t = p - g), in two passes.
 
     ``pm[t]`` (9 sums: x, y, z, xx, xy, xz, yy, yz, zz) over the points 0..t-1, and
     ``pd[t]`` (6 sums of the products of the second differences
     ``a_j = p_{j-1} + p_{j+1} - 2 p_j``) over the inner points 1..t-1 [m, m^2].
     """
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = 0.0
-    dxx = dxy = dxz = dyy = dyz = dzz = 0.0
-    pd[0, :] = 0.0
-    pd[1, :] = 0.0
+    # Two loops, one per set of sums: 9 and 6 running sums each stay in registers (one
+    # loop with all 15 spilled the second-difference sums to the stack every point).
     L = i - g
     # Views of the group indexed by the loop counter: numba's negative-index wraparound
     # code drops out of the loads (the compiler sees t >= 0; it cannot for g + t).
     x, y, z = x[g:i], y[g:i], z[g:i]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = 0.0
     for t in range(L):
-        j = t
-        qx, qy, qz = x[j], y[j], z[j]
+        qx, qy, qz = x[t], y[t], z[t]
         s0 += qx
         s1 += qy
         s2 += qz
@@ -71,21 +69,23 @@ def _group_prefix(x, y, z, g, i, pm, pd):
         s6 += qy * qy
         s7 += qy * qz
         s8 += qz * qz
-        pm[t + 1, 0], pm[t + 1, 1], pm[t + 1, 2] = s0, s1, s2
-        pm[t + 1, 3], pm[t + 1, 4], pm[t + 1, 5] = s3, s4, s5
-        pm[t + 1, 6], pm[t + 1, 7], pm[t + 1, 8] = s6, s7, s8
-        if 1 <= t <= L - 2:
-            ax = (x[j - 1] + x[j + 1]) - 2.0 * qx
-            ay = (y[j - 1] + y[j + 1]) - 2.0 * qy
-            az = (z[j - 1] + z[j + 1]) - 2.0 * qz
-            dxx += ax * ax
-            dxy += ax * ay
-            dxz += ax * az
-            dyy += ay * ay
-            dyz += ay * az
-            dzz += az * az
-            pd[t + 1, 0], pd[t + 1, 1], pd[t + 1, 2] = dxx, dxy, dxz
-            pd[t + 1, 3], pd[t + 1, 4], pd[t + 1, 5] = dyy, dyz, dzz
+        r = pm[t + 1]
+        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8] = s0, s1, s2, s3, s4, s5, s6, s7, s8
+    pd[0, :] = 0.0
+    pd[1, :] = 0.0
+    dxx = dxy = dxz = dyy = dyz = dzz = 0.0
+    for t in range(1, L - 1):
+        ax = (x[t - 1] + x[t + 1]) - 2.0 * x[t]
+        ay = (y[t - 1] + y[t + 1]) - 2.0 * y[t]
+        az = (z[t - 1] + z[t + 1]) - 2.0 * z[t]
+        dxx += ax * ax
+        dxy += ax * ay
+        dxz += ax * az
+        dyy += ay * ay
+        dyz += ay * az
+        dzz += az * az
+        r = pd[t + 1]
+        r[0], r[1], r[2], r[3], r[4], r[5] = dxx, dxy, dxz, dyy, dyz, dzz
 
 
 @njit(cache=True, error_model="numpy")
