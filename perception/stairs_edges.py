@@ -48,6 +48,8 @@ class Riser:
         "width",
         "top",
         "bottom",
+        "polygon",
+        "d_xy",
     )
 
     def __init__(self, plane: Plane, normal: list, n_xy: tuple, z: list, t: tuple, top, bottom):
@@ -62,6 +64,25 @@ class Riser:
         self.zmin, self.zmax = z
         self.width = t[1] - t[0]
         self.top, self.bottom = top, bottom
+        self.polygon = plane.polygon
+        self.d_xy = (-n_xy[1], n_xy[0])
+
+    def reaches_below(self, z: float, min_width: float) -> bool:
+        """Whether the riser's outline reaches below height ``z`` [m] over at least
+        ``min_width`` [m] along its line: the test of its bottom against the level under its
+        tread. Ours (issue #5): the outline is the hull of the inliers, so one stray return
+        (an outlier, a mixed pixel) sets ``zmin``; a single outline vertex, or several within
+        less than ``min_width`` (``min_riser_width``, 10 cm) along the line, below ``z`` are
+        such returns, not a plane reaching down (a wall or post behind the tread, whose
+        outline's bottom spans its width). Lidar two-point, seed 5, ``seed0_tread3``: the
+        riser at 1.08 m (846 of its 1162 points) had one return at 0.86 m, 9 cm under the
+        tread below, and was refused; the next tread took an 8-pieces-worth narrower plane
+        9.5 deg off, depth errors -5.4 / +5.7 cm."""
+        if self.zmin >= z:
+            return False
+        dx, dy = self.d_xy
+        along = [dx * v[0] + dy * v[1] for v in self.polygon.tolist() if v[2] < z]
+        return max(along) - min(along) >= min_width
 
 
 def make_risers(vertical: list[Plane], heights: list[float], cfg: StairConfig) -> list[Riser]:
@@ -129,7 +150,9 @@ def attach_risers(
         for r in risers:
             if abs(r.zmax - lv.z) > cfg.riser_top_tolerance:
                 continue
-            if below is not None and r.zmin < below.z - cfg.riser_top_tolerance:
+            if below is not None and r.reaches_below(
+                below.z - cfg.riser_top_tolerance, cfg.min_riser_width
+            ):
                 continue
             (nx, ny), c = r.n_xy, r.c_xy
             near, side = line_offsets(lv.poly, nx, ny, c)  # nearest and mean offset [m]

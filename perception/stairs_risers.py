@@ -87,7 +87,7 @@ def top_back_riser(top, ref, candidates: list, cfg: StairConfig):
     cos_search = math.cos(math.radians(cfg.edge_search_deg))
     best, best_w = None, 0.0
     for r in candidates:
-        if r.zmin < top.z - cfg.riser_top_tolerance:
+        if r.reaches_below(top.z - cfg.riser_top_tolerance, cfg.min_riser_width):
             continue
         (nx, ny), c = r.n_xy, r.c_xy
         if abs(nx * ax + ny * ay) < cos_search:

@@ -218,3 +218,27 @@ def test_top_tread_back_edge_from_the_riser_above():
     np.testing.assert_allclose(without.treads[k].depth, truth.treads[k].depth + 0.04, atol=TOL)
     for est, t in zip(with_riser.treads, truth.treads, strict=False):
         np.testing.assert_allclose(est.center, t.center, atol=TOL)
+
+
+@pytest.mark.parametrize("stray_width", [0.0, 0.3])
+def test_one_stray_return_below_does_not_refuse_a_riser(stray_width):
+    """A riser whose outline reaches 10 cm under the tread below over less than
+    ``min_riser_width`` along its line (one stray return, a hull spike) stays tread ``k``'s
+    front riser (both treads keep the confidence of two riser edges, 0.9); reaching that low
+    over 30 cm (a plane going down, as a wall) it is refused (0.7 each)."""
+    truth, k = _straight(), 3
+    groups = _groups(truth, skip_riser=k)
+    t, below = truth.treads[k], truth.treads[k - 1]
+    a, b = front_edge(t)
+    riser = sample_riser(a, b, below.height, t.height, 0.01)
+    u = (b - a) / np.linalg.norm(b - a)
+    stray = np.array([[*(a + s * u), below.height - 0.10] for s in (0.4, 0.4 + stray_width)])
+    planes, _ = _planes(groups + [np.concatenate([riser, stray])])
+    model = reconstruct(planes)
+    got = {round(s.height, 2): s for s in model.treads}
+    conf = 0.9 if stray_width == 0.0 else 0.7
+    for j in (k - 1, k):
+        np.testing.assert_allclose(
+            got[round(truth.treads[j].height, 2)].confidence, conf, atol=1e-9
+        )
+    np.testing.assert_allclose(got[round(t.height, 2)].depth, t.depth, atol=TOL)
