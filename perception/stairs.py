@@ -35,7 +35,12 @@ partial views and clutter:
   segmentation artefacts and isolated planes;
 - a riser must have its top at its tread's height, its bottom not below the level under
   it, and the tread below (for the first tread, the viewpoint) in front of it, so posts
-  and walls behind a tread are not taken for its riser;
+  and walls behind a tread are not taken for its riser; an outline reaching below that
+  level over less than ``min_riser_width`` along the riser's line is a stray return, not
+  a plane reaching down (:meth:`perception.stairs_edges.Riser.reaches_below`);
+- the top tread of the chain takes as its back edge the riser one median rise above it
+  (the next step's riser, its tread unseen: :func:`perception.stairs_risers.top_back_riser`)
+  rather than its outline's far side, where the scan stopped;
 - of several such risers, those within ``riser_crease_deg`` (3 deg) of the best fit to
   the tread pair's crease in xy, the widest wins (:mod:`perception.stairs_risers`);
 - planes fitting their points badly (rms above ``max_plane_rms``) are not used;
