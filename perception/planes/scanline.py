@@ -66,7 +66,6 @@ compiled kernels from numba's cache (about 1 s), or compiles them when there is 
 from __future__ import annotations
 
 import math
-import threading
 import time
 from dataclasses import dataclass, fields
 from typing import Literal
@@ -82,7 +81,7 @@ from perception.planes.scanline_lines import extract_lines_and_means
 from perception.planes.scanline_planes import build_planes
 from perception.planes.scanline_refine import refine_points
 from perception.planes.scanline_stages import regions
-from perception.planes.scanline_valid import valid_centred_into
+from perception.planes.scanline_valid import valid_centred
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -224,23 +223,6 @@ class ScanlineConfig:
                 raise ConfigError(f"scanline.{name}", value, f"an integer >= {low}")
 
 
-# Per-thread arrays for the valid points (valid_centred_into), reused from call to call:
-# fresh ones (seven arrays of the cloud's size, about 4 MB per sweep) cost page faults and
-# cache misses on every call. Only segment's intermediates live in them, never its results.
-_WORKSPACE = threading.local()
-
-
-def _valid_buffers(n: int) -> tuple[np.ndarray, ...]:
-    """This thread's (idx, row, col, x, y, z, where) arrays of at least ``n`` entries."""
-    ws = getattr(_WORKSPACE, "valid", None)
-    if ws is None or len(ws[0]) < n:
-        i64, i32 = np.int64, np.int32
-        ws = (np.empty(n, i64), np.empty(n, i32), np.empty(n, i32))
-        ws += (np.empty(n), np.empty(n), np.empty(n), np.empty(n, i32))
-        _WORKSPACE.valid = ws
-    return ws
-
-
 def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmentation:
     """Segment an organized cloud into planes by scan-line grouping.
 
@@ -271,11 +253,7 @@ def segment(cloud: PointCloud, config: ScanlineConfig | None = None) -> Segmenta
     pts = np.ascontiguousarray(cloud.points)  # one compiled layout for the kernels
     cols = cloud.shape[1]
     # Centred coordinates: less cancellation in moment-based fits.
-    n = len(pts)
-    idx, row, col, x, y, z, where = _valid_buffers(n)
-    where = where[:n]
-    k = valid_centred_into(pts, cols, idx, row, col, x, y, z, where)
-    idx, row, col, x, y, z = idx[:k], row[:k], col[:k], x[:k], y[:k], z[:k]
+    idx, row, col, x, y, z, where = valid_centred(pts, cols)
 
     def empty():
         labels = np.full(len(cloud), -1, np.int32)

@@ -120,7 +120,7 @@ def valid_centred(points, cols):
     one pass over the cloud instead of three (count, copy; numpy's mean and subtraction):
     the outputs are filled at the cloud's size and returned as views of their first
     ``k`` entries (no count pass), the means are numpy's pairwise sums
-    (:func:`_pairwise_sum`). :func:`valid_centred_into` with fresh arrays.
+    (:func:`_pairwise_sum`).
 
     Args:
         points: (N, 3) [m], NaN rows for no return.
@@ -135,21 +135,6 @@ def valid_centred(points, cols):
     idx, row, col = np.empty(n, np.int64), np.empty(n, np.int32), np.empty(n, np.int32)
     x, y, z = np.empty(n), np.empty(n), np.empty(n)
     where = np.empty(n, np.int32)
-    j = valid_centred_into(points, cols, idx, row, col, x, y, z, where)
-    return idx[:j], row[:j], col[:j], x[:j], y[:j], z[:j], where
-
-
-@njit(cache=True, error_model="numpy")
-def valid_centred_into(points, cols, idx, row, col, x, y, z, where):
-    """:func:`valid_centred` into given arrays (of at least N entries each; ``where``
-    exactly N): returns the number ``k`` of valid points, whose outputs are the first
-    ``k`` entries of ``idx, row, col, x, y, z`` (int64, int32, int32, float64 x 3).
-
-    For callers that reuse the same arrays from call to call
-    (:func:`perception.planes.scanline.segment`): no fresh memory, so no page faults and
-    the pages stay mapped and cached.
-    """
-    n = points.shape[0]
     # Row views indexed by the column and an unsigned output counter: no negative-index
     # wraparound code in the loads and stores (the compiler cannot see r * cols + c >= 0).
     j = np.uint64(0)
@@ -173,4 +158,4 @@ def valid_centred_into(points, cols, idx, row, col, x, y, z, where):
             x[t] -= mx
             y[t] -= my
             z[t] -= mz
-    return np.int64(j)
+    return idx[:j], row[:j], col[:j], x[:j], y[:j], z[:j], where
