@@ -182,10 +182,19 @@ def reconstruct(
             f"no tread among {len(planes)} planes ({len(horizontal)} horizontal, "
             f"{len(levels)} levels above the floor)"
         )
-    risers = make_risers(vertical, [lv.z for lv in chain], cfg)
     vp_xy = None if viewpoint is None else (float(viewpoint[0]), float(viewpoint[1]))
+    above = _above_top(chain, floor, vp_xy)  # (height, ref) of the next step's riser top
+    heights = [lv.z for lv in chain]
+    # One batch for the chain's risers and those one rise above the top tread: a riser
+    # passing for a tread height here passes the same test in attach_risers (the others
+    # are skipped there).
+    risers = make_risers(vertical, heights if above is None else [*heights, above[0]], cfg)
     front = attach_risers(chain, risers, floor, vp_xy, cfg)
-    top_back = _top_back_riser(chain, vertical, floor, vp_xy, cfg)
+    top_back = None
+    if above is not None:
+        tol = cfg.riser_top_tolerance
+        over = [r for r in risers if abs(r.zmax - above[0]) <= tol]
+        top_back = top_back_riser(chain[-1], above[1], over, cfg)
 
     lines = edge_lines(chain, front, viewpoint, cfg, top_back=top_back)
     share_outline_edges(
@@ -275,19 +284,18 @@ def reconstruct(
     )
 
 
-def _top_back_riser(chain, vertical, floor, vp_xy, cfg: StairConfig):
-    """The top tread's back riser (:func:`perception.stairs_risers.top_back_riser`): the
-    risers one median rise (of the chain, else above the floor) over the top tread."""
+def _above_top(chain: list[Level], floor: Level | None, vp_xy):
+    """Where the top tread's back riser (:func:`perception.stairs_risers.top_back_riser`)
+    is sought: ``(height of its top [m], point in front of the step)``, its top one median
+    rise (of the chain, else the top tread's height above the floor) over the top tread;
+    None for a lone tread without the floor in view."""
     top = chain[-1]
     if len(chain) > 1:
         rise = statistics.median(b.z - a.z for a, b in zip(chain[:-1], chain[1:], strict=True))
-        ref = chain[-2].cxy
-    elif floor is not None:
-        rise, ref = top.z - floor.z, vp_xy
-    else:
-        return None
-    candidates = make_risers(vertical, [top.z + rise], cfg)
-    return top_back_riser(top, ref, candidates, cfg)
+        return top.z + rise, chain[-2].cxy
+    if floor is not None:
+        return top.z + (top.z - floor.z), vp_xy
+    return None
 
 
 def _consistent_turns(results: list[dict], max_turn: float) -> list[dict]:
