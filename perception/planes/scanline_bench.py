@@ -21,6 +21,13 @@ perception`` can be saved with (the simulator stays outside ``perception``)::
 
 ``--config lidar`` uses the mission's tuned thresholds
 (:data:`perception.pipeline.LIDAR_SCANLINE`), ``default`` the paper's.
+
+Comparing two versions in a fresh process: glibc maps each large array afresh (its mmap
+threshold rises only after a large block was freed), so that the kernels' per-call
+allocations page-fault there, and not in ``stairclimb bench`` (whose process freed large
+render buffers before). Allocate and free a 32 MB array first, or a cut in allocations
+looks far better than it is: reusing the valid points' arrays from call to call saved
+0.8 ms per sweep in a fresh process, 0.06 ms (within the noise) in the bench.
 """
 
 from __future__ import annotations
