@@ -53,10 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--segmenter-seeds",
         type=int,
-        default=5,
+        default=10,
         metavar="N",
         help="also score the seeded methods (two_point, ncuts, ransac) with seeds 0..N-1 "
-        "and report the rows' mean over seeds (default 5; 0 skips)",
+        "and report the rows' mean over seeds (default 10; 0 skips)",
     )
     p.add_argument("--no-peers", action="store_true", help="skip the Open3D peers")
     p.add_argument(
