@@ -38,9 +38,11 @@ partial views and clutter:
   and walls behind a tread are not taken for its riser; an outline reaching below that
   level over less than ``min_riser_width`` along the riser's line is a stray return, not
   a plane reaching down (:meth:`perception.stairs_edges.Riser.reaches_below`);
-- the top tread of the chain takes as its back edge the riser one median rise above it
-  (the next step's riser, its tread unseen: :func:`perception.stairs_risers.top_back_riser`)
-  rather than its outline's far side, where the scan stopped;
+- behind ``top_back_riser`` (off by default: a mission fell through fusion with it on,
+  see :class:`StairConfig`), the top tread of the chain takes as its back edge the riser one
+  median rise above it (the next step's riser, its tread unseen:
+  :func:`perception.stairs_risers.top_back_riser`) rather than its outline's far side,
+  where the scan stopped;
 - of several such risers, those within ``riser_crease_deg`` (3 deg) of the best fit to
   the tread pair's crease in xy, the widest wins (:mod:`perception.stairs_risers`);
 - planes fitting their points badly (rms above ``max_plane_rms``) are not used;
@@ -183,7 +185,8 @@ def reconstruct(
             f"{len(levels)} levels above the floor)"
         )
     vp_xy = None if viewpoint is None else (float(viewpoint[0]), float(viewpoint[1]))
-    above = _above_top(chain, floor, vp_xy)  # (height, ref) of the next step's riser top
+    # (height, ref) of the next step's riser top
+    above = _above_top(chain, floor, vp_xy) if cfg.top_back_riser else None
     heights = [lv.z for lv in chain]
     # One batch for the chain's risers and those one rise above the top tread: a riser
     # passing for a tread height here passes the same test in attach_risers (the others

@@ -117,6 +117,17 @@ class StairConfig:
     default: on, the stereo mission of seed 0 took other stances and stopped on tread 7
     (tread 8 measured 0.957 m wide from one view, the trust check's limit 0.95 m; the
     width was the same with this prior off on that scan's planes)."""
+    top_back_riser: bool = False
+    """The chain's top tread takes as its back edge the riser one median rise above it (the
+    next step's riser, its tread unseen: :func:`perception.stairs_risers.top_back_riser`)
+    rather than its outline's far side. Two-point bench frames, seeds 0-9 (ev2 rows), depth
+    row with / without it: lidar 0.69 / 0.88 cm, stereo 0.79 / 0.73 cm. Off by default:
+    with it on, the lidar mission with 2 % outliers (seed 0) changed its first scan's top
+    tread (0.280 m deep instead of the outline's), took other stances, and after scan 3
+    fusion's edge mend (:func:`perception.fusion_edges.mend_edges`) rebuilt tread 6 from
+    its neighbour's longer edge, 0.254 m deep (midpoints at different radii on a winder;
+    its sightings were 0.274 / 0.276 m): the robot fell. With a guard in the mend (no mend
+    that moves a depth away from the median) that run reaches the top."""
     partial_back_from_outline: bool = True
     """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
     edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's
@@ -216,6 +227,7 @@ class StairConfig:
         for name in (
             "flight_width_prior",
             "partial_back_from_outline",
+            "top_back_riser",
             "vertical_risers",
             "winder_ragged_back",
         ):

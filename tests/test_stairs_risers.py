@@ -74,6 +74,12 @@ def test_riser_nearest_the_crease_wins():
     assert abs(widest.yaw - truth.treads[k].yaw) > math.radians(2.0)
 
 
+@pytest.mark.parametrize("value", [0, 1, "yes", None])
+def test_top_back_riser_validated(value):
+    with pytest.raises(ConfigError, match="top_back_riser"):
+        StairConfig(top_back_riser=value)
+
+
 @pytest.mark.parametrize("value", [0.0, -1.0, 90.0, "3", True])
 def test_riser_crease_deg_validated(value):
     with pytest.raises(ConfigError, match="riser_crease_deg"):
@@ -204,16 +210,19 @@ def _top_without_tread_above(truth, k: int, *, overshoot: float, riser_above: bo
 def test_top_tread_back_edge_from_the_riser_above():
     """The chain's top tread (the tread above out of view) is bounded by the riser above it
     (:func:`perception.stairs_risers.top_back_riser`): its depth is exact (1 mm) although
-    its outline runs 4 cm past its back edge; without that riser the back edge comes from
-    the outline and the depth is 4 cm too long."""
+    its outline runs 4 cm past its back edge; without that riser, or with the rule off
+    (``top_back_riser=False``, the default), the back edge comes from the outline and the
+    depth is 4 cm too long."""
     truth, k = _straight(), 2
-    with_riser = reconstruct(
-        _planes(_top_without_tread_above(truth, k, overshoot=0.04, riser_above=True))[0]
-    )
+    on = StairConfig(top_back_riser=True)
+    seen = _planes(_top_without_tread_above(truth, k, overshoot=0.04, riser_above=True))[0]
+    with_riser = reconstruct(seen, on)
     without = reconstruct(
-        _planes(_top_without_tread_above(truth, k, overshoot=0.04, riser_above=False))[0]
+        _planes(_top_without_tread_above(truth, k, overshoot=0.04, riser_above=False))[0], on
     )
+    off = reconstruct(seen)
     assert len(with_riser.treads) == k + 1 and len(without.treads) == k + 1
+    np.testing.assert_allclose(off.treads[k].depth, truth.treads[k].depth + 0.04, atol=TOL)
     np.testing.assert_allclose(with_riser.treads[k].depth, truth.treads[k].depth, atol=TOL)
     np.testing.assert_allclose(without.treads[k].depth, truth.treads[k].depth + 0.04, atol=TOL)
     for est, t in zip(with_riser.treads, truth.treads, strict=False):
