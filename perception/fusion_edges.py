@@ -32,6 +32,8 @@ import numpy as np
 from models.geometry import Tread
 from perception.fusion_config import FusionConfig
 
+_TIE = 1e-9  # [m]: a mend that leaves the depth as it was (to float rounding) passes
+
 
 def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bool]) -> list[Tread]:
     """Rebuild odd treads sighted in the newest scan from their neighbours' edges.
@@ -107,7 +109,12 @@ def mend_edges(
     and ``b``'s front edge midpoints more than ``edge_tolerance`` (0.05 m) apart in xy):
     the one whose version is shorter by more than ``mend_width_margin`` (0.02 m; a cut
     outline) takes the other's version, keeping its own other edge, when it was sighted
-    in the newest scan and the resulting depth is regular (``depth_regularity``).
+    in the newest scan and the resulting depth is regular (``depth_regularity``) and no
+    further from the median depth than its own. That last test is ours (issue #5): on a
+    winder the two versions of an edge can have their midpoints at different radii, and
+    the mend then changes the depth measured between midpoints. In a lidar mission with
+    2 % outliers (seed 0) tread 6, seen 0.274 and 0.276 m deep, was mended to 0.254 m
+    (truth 0.280); the robot fell going to tread 7.
 
     Args:
         treads: Fused treads sorted by height.
@@ -147,7 +154,8 @@ def mend_edges(
             j, rebuilt = k, from_edges(a, pa[0], pa[3], pb[0], pb[3])
         if not sighted[j] or rebuilt is None:
             continue
-        if abs(rebuilt.depth - depth) <= cfg.depth_regularity * depth:
+        off = abs(rebuilt.depth - depth)
+        if off <= cfg.depth_regularity * depth and off <= abs(out[j].depth - depth) + _TIE:
             conf = min(a.confidence, b.confidence)
             out[j] = dataclasses.replace(rebuilt, confidence=float(conf))
     return out

@@ -446,3 +446,24 @@ def test_tread_rebuilt_from_edges_drops_a_width_prior(truth):
     rebuilt = from_edges(t, p[0], p[3], p[1], p[2])
     assert rebuilt is not None and rebuilt.width_seen is None
     np.testing.assert_allclose(rebuilt.width, truth.treads[2].width, atol=1e-9)
+
+
+def test_mend_that_takes_the_depth_from_the_median_is_refused(truth):
+    """Issue #5 (a lidar mission fell after such a mend): tread 4's front edge cut as in
+    the test above, and tread 3's back edge 3 cm up the ascent. Taking it would leave tread
+    4 3 cm shallower than the median (within ``depth_regularity``, 15 %), further from it
+    than its own depth, so tread 4 keeps its outline."""
+    model = reconstruct(planes_for(truth))
+    t, s = model.treads[4], model.treads[3]
+    along = (t.polygon[3] - t.polygon[0]) / np.linalg.norm(t.polygon[3] - t.polygon[0])
+    poly = t.polygon.copy()
+    poly[0] += 0.11 * along
+    poly[3] += 0.08 * along
+    back = s.polygon.copy()
+    back[[1, 2]] += 0.03 * np.array([np.cos(s.yaw), np.sin(s.yaw), 0.0])
+    treads = list(model.treads)
+    treads[3] = dataclasses.replace(s, polygon=back)
+    treads[4] = dataclasses.replace(t, polygon=poly, width=t.width - 0.03)
+    fused = fuse(None, dataclasses.replace(model, treads=tuple(treads)))
+    np.testing.assert_allclose(fused.treads[4].polygon, poly)
+    assert fused.treads[4].depth == pytest.approx(t.depth)
