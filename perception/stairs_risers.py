@@ -30,7 +30,14 @@ tread's back riser a vertical plane passing the riser tests one median rise abov
 its bottom not below the tread (``riser_top_tolerance``), its line within
 ``riser_max_distance`` of the outline, the tread and the tread below it (for a lone
 tread the viewpoint) in front of it, facing the ascent within ``edge_search_deg``; the
-widest wins.
+widest wins. That riser sets the back line only; the line's extent (the back corners, the
+width) comes from the tread's outline, not from the riser's ends as for the other treads
+(:func:`perception.stairs_treads.tread_record`): the riser belongs to the next step, whose
+tread is not in the chain to check them. In the lidar mission of seed 0 (scan 2) its
+bottom ran 5 cm past the true outer corner and the top tread came out 0.968 m wide (truth
+0.90, its outline's extent 0.899); fusion then kept that outline over the next scan's
+narrower one and rebuilt it as too wide between its neighbours' edges, 0.316 m deep (truth
+0.280).
 
 Conventions: world z up; lines ``n . q = c`` in xy with unit ``n`` [m].
 """

@@ -177,7 +177,11 @@ def tread_record(
         front_seg = edge_segment(lv, line_f, front[k], cfg.edge_band, front=True)
     f0, f1, far = front_seg
     if back_seg is None:
-        back_seg = edge_segment(lv, line_b, back_riser, cfg.edge_band, front=False)
+        # The top tread's back riser sets its back line, not the line's extent: that riser
+        # is the next step's, whose tread is out of the chain, and its ends can run past
+        # this tread's (module docstring of perception.stairs_risers).
+        ends = back_riser if k + 1 < len(chain) else None
+        back_seg = edge_segment(lv, line_b, ends, cfg.edge_band, front=False)
     b0, b1 = back_seg[:2]
     m_f = ((f0[0] + f1[0]) / 2, (f0[1] + f1[1]) / 2)
     ux, uy = _unit(line_f[0] + line_b[0], line_f[1] + line_b[1])

@@ -229,6 +229,25 @@ def test_top_tread_back_edge_from_the_riser_above():
         np.testing.assert_allclose(est.center, t.center, atol=TOL)
 
 
+def test_top_tread_back_edge_extent_from_its_outline():
+    """The riser above the top tread sets its back line, not the line's extent: a riser
+    running 8 cm past the tread's left end (lidar seed 0 mission, scan 2: 5 cm past the
+    true corner, the tread 0.968 m wide against 0.90, and fusion rebuilt it as too wide)
+    leaves its width and back corners as the outline's (1 mm)."""
+    truth, k = _straight(), 2
+    groups = _top_without_tread_above(truth, k, overshoot=0.04, riser_above=False)
+    t, above = truth.treads[k], truth.treads[k + 1]
+    a, b = front_edge(above)
+    u = (b - a) / np.linalg.norm(b - a)
+    groups.append(sample_riser(a - 0.08 * u, b, t.height, above.height, 0.01))
+    model = reconstruct(_planes(groups)[0], StairConfig(top_back_riser=True))
+    assert len(model.treads) == k + 1
+    got = model.treads[k]
+    np.testing.assert_allclose(got.depth, t.depth, atol=TOL)  # the riser's line [m]
+    np.testing.assert_allclose(got.width, t.width, atol=TOL)  # the outline's extent [m]
+    np.testing.assert_allclose(got.polygon[[1, 2], :2], t.polygon[[1, 2], :2], atol=TOL)
+
+
 @pytest.mark.parametrize("stray_width", [0.0, 0.3])
 def test_one_stray_return_below_does_not_refuse_a_riser(stray_width):
     """A riser whose outline reaches 10 cm under the tread below over less than
