@@ -42,13 +42,7 @@ def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bo
     ``size_tolerance`` [m] (0.06), wider than both by more than it, or (between two
     regular neighbours one rise away) of depth off the median by more than
     ``depth_regularity`` (0.15 of it) takes ``prev``'s back edge as its front edge and
-    ``nxt``'s front edge as its back edge, when the result's depth is regular and no
-    further from the median than ``cur``'s own (ours, issue #5, as in :func:`mend_edges`:
-    on a winder the neighbours' edges can have their midpoints at other radii than
-    ``cur``'s, and the depth between them is then off. In the lidar mission of seed 0 with
-    ``StairConfig.top_back_riser`` on, tread 6, seen 0.280 and 0.276 m deep (truth 0.280),
-    was rebuilt as "wide" (its back edge, from the top tread's back riser, 0.97 m long
-    against 0.89 and 0.85 m of its neighbours') to 0.316 m deep).
+    ``nxt``'s front edge as its back edge, when the result's depth is regular.
 
     Args:
         treads: Fused treads sorted by height (no landing among them).
@@ -99,10 +93,7 @@ def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bo
             continue
         pp, pn = np.asarray(prev.polygon, float), np.asarray(nxt.polygon, float)
         rebuilt = from_edges(cur, pp[1], pp[2], pn[0], pn[3])
-        if rebuilt is None:
-            continue
-        off = abs(rebuilt.depth - median)
-        if off <= cfg.depth_regularity * median and off <= abs(cur.depth - median) + _TIE:
+        if rebuilt is not None and abs(rebuilt.depth - median) <= cfg.depth_regularity * median:
             conf = min(cur.confidence, prev.confidence, nxt.confidence)
             out[k] = dataclasses.replace(rebuilt, confidence=float(conf))
     return out

@@ -467,31 +467,3 @@ def test_mend_that_takes_the_depth_from_the_median_is_refused(truth):
     fused = fuse(None, dataclasses.replace(model, treads=tuple(treads)))
     np.testing.assert_allclose(fused.treads[4].polygon, poly)
     assert fused.treads[4].depth == pytest.approx(t.depth)
-
-
-def test_rebuild_that_takes_the_depth_from_the_median_is_refused(truth):
-    """Issue #5 (lidar mission, seed 0, ``top_back_riser`` on: tread 6 rebuilt as "wide"
-    from 0.280 to 0.316 m deep, truth 0.280): tread 5 wider than both neighbours by 15 cm
-    (its depth right) and tread 6's front edge 3.5 cm up the ascent. The rebuild between
-    the neighbours' edges would leave tread 5 3.5 cm deeper than the median (within
-    ``depth_regularity``, 15 %), further from it than its own depth, so tread 5 keeps its
-    outline and depth."""
-    model = reconstruct(planes_for(truth))
-    p, t, n = model.treads[4], model.treads[5], model.treads[6]
-    left = np.array([-math.sin(t.yaw), math.cos(t.yaw), 0.0])
-    poly = t.polygon.copy()
-    poly[2:] += 0.15 * left  # the left-back and left-front corners
-    wide = dataclasses.replace(t, polygon=poly, width=t.width + 0.15)
-    up = np.array([np.cos(n.yaw), np.sin(n.yaw), 0.0])
-    front = n.polygon.copy()
-    front[[0, 3]] += 0.035 * up
-    treads = list(model.treads)
-    treads[5] = wide
-    treads[6] = dataclasses.replace(n, polygon=front, depth=n.depth - 0.035)
-    new = dataclasses.replace(model, treads=tuple(treads))
-    # The rebuild is regular (3.5 cm off a 0.28 m median, under 15 %) [m].
-    rebuilt = from_edges(wide, p.polygon[1], p.polygon[2], front[0], front[3])
-    assert abs(rebuilt.depth - t.depth) == pytest.approx(0.035, abs=2e-3)
-    fused = fuse(None, new)
-    np.testing.assert_allclose(fused.treads[5].polygon, poly)  # exact: not rebuilt
-    assert fused.treads[5].depth == pytest.approx(t.depth, abs=1e-12)
