@@ -73,6 +73,14 @@ class FusionConfig:
     mend_width_margin: float = 0.02
     """...and only when the two versions of the shared edge differ in length by more than
     this [m] (a clear culprit: the shorter, cut one)."""
+    rebuild_depth_slack: float = 0.005
+    """A tread rebuilt from its neighbours' edges (:func:`perception.fusion_edges.mend_edges`,
+    :func:`perception.fusion_edges.complete_narrow`) may not end further from the median
+    depth than its own depth, or than this [m] when its own is closer (ours, issue #5). On
+    a winder two versions of an edge can have their midpoints at different radii, and a
+    rebuild then moves the depth measured between midpoints: a lidar mission (seed 0, 2 %
+    outliers) fell after a mend took tread 6 from 0.275 to 0.254 m (truth 0.280). The slack
+    lets a tread whose depth is the median itself still be mended."""
 
     def __post_init__(self):
         check_range(
@@ -94,7 +102,12 @@ class FusionConfig:
             check_range(f"fusion.{name}", getattr(self, name), 0.0, 1.0, lo_open=True)
         check_range("fusion.depth_regularity", self.depth_regularity, 0.0, 1.0, hi_open=True)
         check_integer("fusion.min_regular_treads", self.min_regular_treads, 1)
-        for name in ("mend_width_margin", "edge_tolerance", "neighbour_tolerance"):
+        for name in (
+            "mend_width_margin",
+            "edge_tolerance",
+            "neighbour_tolerance",
+            "rebuild_depth_slack",
+        ):
             check_range(f"fusion.{name}", getattr(self, name), 0.0, math.inf, unit="m")
         for name in ("misfit_factor", "inconsistent_factor"):
             check_range(f"fusion.{name}", getattr(self, name), 0.0, 1.0)

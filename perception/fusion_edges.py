@@ -32,7 +32,15 @@ import numpy as np
 from models.geometry import Tread
 from perception.fusion_config import FusionConfig
 
-_TIE = 1e-9  # [m]: a mend that leaves the depth as it was (to float rounding) passes
+
+def _plausible(rebuilt: Tread, own: Tread, median: float, cfg: FusionConfig) -> bool:
+    """Whether a tread rebuilt from its neighbours' edges may replace ``own``: its depth is
+    regular (``depth_regularity`` of the ``median`` depth [m]) and no further from the
+    median than ``own``'s, or than ``rebuild_depth_slack``."""
+    off = abs(rebuilt.depth - median)
+    return off <= cfg.depth_regularity * median and off <= max(
+        abs(own.depth - median), cfg.rebuild_depth_slack
+    )
 
 
 def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bool]) -> list[Tread]:
@@ -42,12 +50,13 @@ def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bo
     ``size_tolerance`` [m] (0.06), wider than both by more than it, or (between two
     regular neighbours one rise away) of depth off the median by more than
     ``depth_regularity`` (0.15 of it) takes ``prev``'s back edge as its front edge and
-    ``nxt``'s front edge as its back edge, when the result's depth is regular.
+    ``nxt``'s front edge as its back edge, when the result's depth is regular and no
+    further from the median than its own (``rebuild_depth_slack``).
 
     Args:
         treads: Fused treads sorted by height (no landing among them).
         cfg: ``complete_narrow``, ``size_tolerance``, ``depth_regularity``,
-            ``level_fraction``.
+            ``rebuild_depth_slack``, ``level_fraction``.
         sighted: Per tread, whether the newest scan saw it; only those are rebuilt.
 
     Returns:
@@ -93,7 +102,7 @@ def complete_narrow(treads: list[Tread], cfg: FusionConfig, sighted: Sequence[bo
             continue
         pp, pn = np.asarray(prev.polygon, float), np.asarray(nxt.polygon, float)
         rebuilt = from_edges(cur, pp[1], pp[2], pn[0], pn[3])
-        if rebuilt is not None and abs(rebuilt.depth - median) <= cfg.depth_regularity * median:
+        if rebuilt is not None and _plausible(rebuilt, cur, median, cfg):
             conf = min(cur.confidence, prev.confidence, nxt.confidence)
             out[k] = dataclasses.replace(rebuilt, confidence=float(conf))
     return out
@@ -110,16 +119,13 @@ def mend_edges(
     the one whose version is shorter by more than ``mend_width_margin`` (0.02 m; a cut
     outline) takes the other's version, keeping its own other edge, when it was sighted
     in the newest scan and the resulting depth is regular (``depth_regularity``) and no
-    further from the median depth than its own. That last test is ours (issue #5): on a
-    winder the two versions of an edge can have their midpoints at different radii, and
-    the mend then changes the depth measured between midpoints. In a lidar mission with
-    2 % outliers (seed 0) tread 6, seen 0.274 and 0.276 m deep, was mended to 0.254 m
-    (truth 0.280); the robot fell going to tread 7.
+    further from the median depth than its own (``rebuild_depth_slack``; ours, issue #5:
+    on a winder a mend can move the depth measured between edge midpoints).
 
     Args:
         treads: Fused treads sorted by height.
         cfg: ``edge_tolerance``, ``mend_width_margin``, ``depth_regularity``,
-            ``level_fraction``.
+            ``rebuild_depth_slack``, ``level_fraction``.
         sighted: Per tread, whether the newest scan saw it; only those are mended.
         skip: Indices already rebuilt by :func:`complete_narrow` (their pairs are left).
 
@@ -154,8 +160,7 @@ def mend_edges(
             j, rebuilt = k, from_edges(a, pa[0], pa[3], pb[0], pb[3])
         if not sighted[j] or rebuilt is None:
             continue
-        off = abs(rebuilt.depth - depth)
-        if off <= cfg.depth_regularity * depth and off <= abs(out[j].depth - depth) + _TIE:
+        if _plausible(rebuilt, out[j], depth, cfg):
             conf = min(a.confidence, b.confidence)
             out[j] = dataclasses.replace(rebuilt, confidence=float(conf))
     return out

@@ -237,6 +237,7 @@ def test_partial_view_after_full_keeps_geometry(truth):
         ("min_containment", 0.0),
         ("partial_area_fraction", 1.5),
         ("misfit_factor", 1.5),
+        ("rebuild_depth_slack", -0.01),
     ],
 )
 def test_config_validation(field, value):
@@ -467,3 +468,29 @@ def test_mend_that_takes_the_depth_from_the_median_is_refused(truth):
     fused = fuse(None, dataclasses.replace(model, treads=tuple(treads)))
     np.testing.assert_allclose(fused.treads[4].polygon, poly)
     assert fused.treads[4].depth == pytest.approx(t.depth)
+
+
+def test_wide_tread_is_not_rebuilt_away_from_the_median_depth(truth):
+    """Issue #5 (review of a seed-0 mission: a too-wide tread rebuilt 3.6 cm too deep): a
+    tread 15 cm too wide but of the right depth, whose lower neighbour's back edge lies 3 cm
+    up the ascent, keeps its own outline, since the rebuild would leave it 3 cm shallower
+    than the median (more than ``rebuild_depth_slack``, 5 mm); with a slack of 4 cm it is
+    rebuilt, 3 cm shallower (within 3 mm [m]: the rebuilt ascent is the bisector of the
+    two edges' normals, which on this winder moves the depth by 1.5 mm)."""
+    model = reconstruct(planes_for(truth))
+    t, s = model.treads[5], model.treads[4]
+    left = np.array([-math.sin(t.yaw), math.cos(t.yaw), 0.0])
+    poly = t.polygon.copy()
+    poly[2:] += 0.15 * left
+    wide = dataclasses.replace(
+        t, polygon=poly, width=t.width + 0.15, center=t.center + 0.075 * left
+    )
+    back = s.polygon.copy()
+    back[[1, 2]] += 0.03 * np.array([np.cos(s.yaw), np.sin(s.yaw), 0.0])
+    treads = list(model.treads)
+    treads[4] = dataclasses.replace(s, polygon=back)
+    treads[5] = wide
+    odd = dataclasses.replace(model, treads=tuple(treads))
+    np.testing.assert_allclose(fuse(None, odd).treads[5].polygon, poly)
+    loose = fuse(None, odd, FusionConfig(rebuild_depth_slack=0.04)).treads[5]
+    np.testing.assert_allclose(loose.depth, t.depth - 0.03, atol=3e-3)
