@@ -118,16 +118,18 @@ class StairConfig:
     (tread 8 measured 0.957 m wide from one view, the trust check's limit 0.95 m; the
     width was the same with this prior off on that scan's planes)."""
     top_back_riser: bool = False
-    """The chain's top tread takes as its back edge the riser one median rise above it (the
+    """The chain's top tread takes as its back line the riser one median rise above it (the
     next step's riser, its tread unseen: :func:`perception.stairs_risers.top_back_riser`)
-    rather than its outline's far side. Two-point bench frames, seeds 0-9 (ev2 rows), depth
-    row with / without it: lidar 0.69 / 0.88 cm, stereo 0.79 / 0.73 cm. Off by default:
-    with it on, the lidar mission with 2 % outliers (seed 0) changed its first scan's top
-    tread (0.280 m deep instead of the outline's), took other stances, and after scan 3
-    fusion's edge mend (:func:`perception.fusion_edges.mend_edges`) rebuilt tread 6 from
-    its neighbour's longer edge, 0.254 m deep (midpoints at different radii on a winder;
-    its sightings were 0.274 / 0.276 m): the robot fell. With a guard in the mend (no mend
-    that moves a depth away from the median) that run reaches the top."""
+    rather than its outline's far side. Two-point on the bench frames, seeds 0-9 (helper
+    script ev2 on the pickled frames, as ``bench perception --repeats 1``), depth row with /
+    without it: lidar 0.70 / 0.88 cm, stereo 0.78 / 0.73 cm (9fc1deb). Off by default,
+    because of the closed-loop campaign (``docs/robustness.md``, 14 missions):
+    first the lidar mission with 2 % outliers (seed 0) fell after fusion's edge mend
+    rebuilt a tread 0.254 m deep (guarded since 7c6fba8 / 9f7f527,
+    ``FusionConfig.rebuild_depth_slack``); then seed 0 ended with a tread 0.316 m deep (the
+    riser's ends widened the top tread, fixed in 9fc1deb); with both fixes all 12
+    fault-free missions reach the top, but the 0.5 deg pose-error mission falls on tread 3
+    (off: it stops there) and the 0.6 deg one stops on tread 0 (off: tread 1)."""
     partial_back_from_outline: bool = True
     """The partly seen tread's rule of ``partial_depth_fraction`` also applies when its back
     edge comes from its outline but lies within ``shared_edge_max_gap`` of the next tread's
