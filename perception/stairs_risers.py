@@ -105,7 +105,7 @@ def top_back_riser(top, ref, candidates: list, cfg: StairConfig):
         if (nx * ref[0] + ny * ref[1] - c) * side < 0:
             continue  # the tread and the step below it on different sides
         if (nx * ax + ny * ay) * side > 0:
-            continue  # the riser is behind the tread seen along the ascent
+            continue  # the tread lies past the riser along the ascent: not its back riser
         if r.width > best_w:  # the widest, the first of equal widths
             best, best_w = r, r.width
     return best
