@@ -38,11 +38,26 @@ def _stairclimb() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "scripts.cli"]
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default action. A shell started without
+    job control runs background commands with SIGINT ignored, and an ignored signal stays
+    ignored across exec (Python then installs no KeyboardInterrupt handler): a test suite
+    launched as ``nohup make test &`` would otherwise send its SIGINT to a run that
+    ignores it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_climb(out: Path) -> subprocess.Popen:
     cmd = [*_stairclimb(), "climb", "--perception", "ground_truth", "--no-video", "--out", str(out)]
     env = {**os.environ, "MUJOCO_GL": "egl"}
     return subprocess.Popen(
-        cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        cmd,
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_default_sigint,
     )
 
 
